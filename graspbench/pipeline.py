@@ -1,8 +1,8 @@
-"""`python -m graspbench run`: every stage of a task that is not done yet, in order.
+"""`python -m graspbench run`: every stage a task and method need, in order, each resuming.
 
-The stages are hand check → object preparation → planning → dataset → training → evaluation.
-Stages that exist run for real; stages still to be built are listed as missing, so the command is
-honest about how far the reproduction goes today.
+The stages are hand check → object preparation → planning → dataset → training → evaluation. A DCNN
+with a checkpoint (the task's [evaluation] checkpoint, one trained here, or the shipped one) needs no
+planning, dataset or training; the oracle needs the evaluation objects' grasp databases.
 """
 
 from __future__ import annotations
@@ -10,7 +10,7 @@ from __future__ import annotations
 import sys
 import time
 
-STAGES = ["hands", "objects", "plan", "dataset", "train", "evaluate"]
+STAGES = ["hands", "objects", "plan", "dataset", "train", "evaluate"]  # all there are, in order
 
 
 def _log(msg: str) -> None:
@@ -38,12 +38,13 @@ def stage_hands() -> str:
     return "; ".join(lines)
 
 
-def stage_objects(workers: int | None) -> str:
-    """Check and decompose every shipped object (cached: seconds when nothing changed)."""
+def stage_objects(workers: int | None, names: list[str] | None = None) -> str:
+    """Check and decompose the objects a run needs (default: every shipped object; cached: seconds
+    when nothing changed)."""
     from graspbench.errors import GraspbenchError
     from graspbench.objects import check_many, list_specs
 
-    names = [s.name for s in list_specs()]
+    names = names or [s.name for s in list_specs()]
     t0 = time.perf_counter()
 
     def progress(done: int, total: int, result) -> None:
@@ -59,14 +60,14 @@ def stage_objects(workers: int | None) -> str:
     return f"{len(results)} objects checked and decomposed ({hulls} convex hulls)"
 
 
-def stage_plan(task, workers: int | None) -> str:
-    """Fill the grasp database of every object the task uses, training and evaluation (resumes;
-    seconds when already complete): the dataset's labels and the oracle method read them."""
+def stage_plan(task, workers: int | None, objects: list[str] | None = None) -> str:
+    """Fill the grasp databases of `objects` (default: every object the task uses, training and
+    evaluation; resumes, seconds when already complete): the dataset's labels and the oracle read them."""
     from graspbench.planner import plan_objects
     from graspbench.tasks import planner_config
 
     cfg = task.config
-    objects = list(dict.fromkeys(list(cfg["objects"]["train"]) + list(cfg["objects"]["eval"])))
+    objects = objects or list(dict.fromkeys(list(cfg["objects"]["train"]) + list(cfg["objects"]["eval"])))
     planner = planner_config(cfg["planner"])
     last = [0.0]
 
@@ -106,39 +107,83 @@ def stage_dataset(task, workers: int | None) -> str:
 
 
 def stage_train(task) -> str:
-    """Use a model trained here for the task, else the shipped one; never trains silently for ~16 min."""
-    from graspbench import paths
+    """The task's DCNN: [evaluation] checkpoint, a model trained here, or the shipped one; when there
+    is none, train the task's [model] preset (default cpu: about 16 min on 2 cores) on its dataset,
+    resuming an interrupted training."""
+    import argparse
 
-    for folder in (paths.data_dir() / "models" / f"{task.name}-cpu", paths.assets_dir() / "models" / f"{task.name}-cpu"):
-        if (folder / "params.msgpack").is_file():
-            return (f"using the model in {folder} (train your own: python -m graspbench train --task {task.name} "
-                    f"--config cpu)")
-    return (f"no model for task {task.name!r} yet: python -m graspbench train --task {task.name} --config cpu "
-            f"(about 16 min on 2 cores)")
+    from graspbench.methods.registry import MethodError, dcnn_checkpoint
+
+    try:
+        name = dcnn_checkpoint(task)
+        return f"using the DCNN checkpoint {name!r} (train your own: python -m graspbench train --task {task.name})"
+    except MethodError:
+        pass
+    from graspbench.cli.train import _train
+
+    _train(argparse.Namespace(task=str(task.path), config=None, steps=None, bf16=False, set=[], workdir=None,
+                              resume=True, synthetic=None))
+    return f"trained {dcnn_checkpoint(task)!r}"
 
 
-def run_available_stages(task: str = "table1", method: str = "dcnn", workers: int | None = None) -> int:
+def stage_evaluate(task, method: str, workers: int | None, command: str | None) -> str:
+    """The Table I protocol (graspbench.benchmark.evaluate), with a progress line; resumes."""
+    from graspbench.benchmark import evaluate
+
+    last = [0.0]
+
+    def progress(ev) -> None:
+        now = time.perf_counter()
+        if ev.kind in ("chunk", "sample") and now - last[0] > 10 or ev.kind == "start":
+            last[0] = now
+            left = ev.seconds_left
+            _log(f"  evaluate {method}: samples {ev.done}/{ev.total} ({ev.rate:.2f}/s"
+                 + (f", ~{left / 60:.1f} min left" if left == left else "") + ")")
+
+    r = evaluate(task, method, workers=workers, progress=progress, command=command)
+    m = r.table["mean"]
+    return (f"{r.new_samples} samples evaluated, {r.kept_samples} kept from an earlier run; mean over objects: valid "
+            f"{m['valid']:.0%}, average force closure {m['force_closure']:.0%}, quality {m['quality']:.2f}, AVPP "
+            f"{m['avpp']:.0%} -> {r.files['md']}")
+
+
+def needed_stages(task, method: str) -> list[str]:
+    """The stages a run of `method` needs: a method with a checkpoint skips plan/dataset/train's
+    training; the oracle needs the evaluation objects' grasp databases."""
+    from graspbench.methods.registry import MethodError, dcnn_checkpoint
+
+    stages = ["hands", "objects"]
+    if method == "oracle":
+        stages.append("plan")
+    if method == "dcnn":
+        try:
+            dcnn_checkpoint(task)
+            stages.append("train")
+        except MethodError:
+            stages += ["plan", "dataset", "train"]
+    return stages + ["evaluate"]
+
+
+def run_available_stages(task: str = "table1-quick", method: str = "dcnn", workers: int | None = None,
+                         command: str | None = None) -> int:
+    """`python -m graspbench run`: every stage the task and method need, in order, each resuming."""
     from graspbench.tasks import load_task
 
     t0 = time.perf_counter()
     spec = load_task(task)
     _log(f"graspbench run: task {spec.name!r} ({spec.path}, hash {spec.hash[:12]}), method {method!r}")
-    done, missing = [], []
-    runners = {"hands": stage_hands, "objects": lambda: stage_objects(workers),
-               "plan": lambda: stage_plan(spec, workers), "dataset": lambda: stage_dataset(spec, workers), "train": lambda: stage_train(spec)}
-    for i, stage in enumerate(STAGES, 1):
-        runner = runners.get(stage)
-        if runner is None:
-            missing.append(stage)
-            _log(f"[{i}/{len(STAGES)}] {stage}: not built yet (see the open issues)")
-            continue
+    stages = needed_stages(spec, method)
+    training = "dataset" in stages
+    objects = list(dict.fromkeys(list(spec.config["objects"]["eval"])
+                                 + (list(spec.config["objects"]["train"]) if training else [])))
+    runners = {"hands": stage_hands, "objects": lambda: stage_objects(workers, objects),
+               "plan": lambda: stage_plan(spec, workers, objects), "dataset": lambda: stage_dataset(spec, workers),
+               "train": lambda: stage_train(spec),
+               "evaluate": lambda: stage_evaluate(spec, method, workers, command)}
+    for i, stage in enumerate(stages, 1):
         t = time.perf_counter()
-        _log(f"[{i}/{len(STAGES)}] {stage} ...")
-        summary = runner()
-        done.append(stage)
-        _log(f"[{i}/{len(STAGES)}] {stage}: done in {time.perf_counter() - t:.1f} s — {summary}")
-    _log(f"finished {len(done)} stage(s) in {time.perf_counter() - t0:.1f} s; "
-         f"missing: {', '.join(missing) or 'none'}")
-    if missing:
-        print(f"Table I for task {task!r} cannot be produced yet: stages {', '.join(missing)} are not built.")
+        _log(f"[{i}/{len(stages)}] {stage} ...")
+        summary = runners[stage]()
+        _log(f"[{i}/{len(stages)}] {stage}: done in {time.perf_counter() - t:.1f} s — {summary}")
+    _log(f"finished {len(stages)} stage(s) in {time.perf_counter() - t0:.1f} s")
     return 0

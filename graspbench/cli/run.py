@@ -1,7 +1,11 @@
-"""`python -m graspbench run`: run every stage of a task that is not done yet.
+"""`python -m graspbench run`: reproduce Table I for a task and method, running whatever stages are missing.
 
-Stages that later issues build (planning, dataset, training, evaluation) are reported as missing;
-the stages that exist run for real.
+    python -m graspbench run                                  # table1-quick, the shipped DCNN
+    python -m graspbench run --task table1 --method oracle    # the full protocol, another method
+    python -m graspbench run --method mypkg.mymodule:MyMethod # your own GraspMethod
+
+Results: results/<task>/<method>/table1.md (.csv, .json), samples.csv, examples.png, provenance.json,
+and a row in results/leaderboard.md. Interrupt it any time: the next run resumes.
 """
 
 from __future__ import annotations
@@ -10,14 +14,16 @@ import argparse
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("run", help="run the missing stages of a task (default: table1)")
-    p.add_argument("--task", default="table1", help="a task name (tasks/NAME.toml) or path")
-    p.add_argument("--method", default="dcnn")
-    p.add_argument("--workers", type=int, default=None)
+    p = sub.add_parser("run", help="reproduce Table I: run the missing stages of a task (default: table1-quick)")
+    p.add_argument("--task", default="table1-quick", help="a task name (tasks/NAME.toml) or path (default: table1-quick)")
+    p.add_argument("--method", default="dcnn",
+                   help="dcnn, dcnn:CHECKPOINT, oracle, centroid, random, or package.module:Class (default: dcnn)")
+    p.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
     p.set_defaults(func=_run)
 
 
 def _run(args: argparse.Namespace) -> int:
     from graspbench.pipeline import run_available_stages
 
+    # provenance records the explicit command (task and method spelled out; workers do not change results)
     return run_available_stages(task=args.task, method=args.method, workers=args.workers)

@@ -7,9 +7,12 @@
 `DcnnMethod` imports JAX on first use, not when this package is imported.
 """
 
-from graspbench.methods.base import GraspMethod, is_rigid_transform
+from graspbench.methods.base import GraspMethod, GroundTruthMethod, is_rigid_transform
+from graspbench.methods.baselines import CentroidMethod, OracleMethod, RandomMethod
+from graspbench.methods.registry import load_method, method_slug
 
-__all__ = ["GraspMethod", "DcnnMethod", "is_rigid_transform"]
+__all__ = ["GraspMethod", "GroundTruthMethod", "DcnnMethod", "CentroidMethod", "RandomMethod", "OracleMethod",
+           "load_method", "method_slug", "is_rigid_transform"]
 
 
 def __getattr__(name):

@@ -25,6 +25,9 @@ class GraspMethod(abc.ABC):
     `predict_batch` defaults to a loop over `predict` (override it when batching is faster)."""
 
     name: str = "method"
+    #: Run this method on Z-compensated images (paper III-F). True for methods trained at one distance
+    #: (the DCNN); geometric methods that read the camera can turn it off.
+    z_compensation: bool = True
 
     @abc.abstractmethod
     def predict(self, depth: np.ndarray, camera: Any = None) -> np.ndarray:
@@ -46,6 +49,21 @@ class GraspMethod(abc.ABC):
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}(name={self.name!r})"
+
+
+class GroundTruthMethod(GraspMethod):
+    """A method that also sees the sample's ground truth (object name and true pose): oracles and
+    upper bounds only, never a method that claims to grasp *unknown* objects. The evaluation calls
+    `predict_with_truth`; `predict` alone raises."""
+
+    z_compensation = False
+
+    @abc.abstractmethod
+    def predict_with_truth(self, depth: np.ndarray, camera: Any, object_name: str, T_cam_obj: np.ndarray) -> np.ndarray:
+        """Like `predict`, given also the object's name and its true pose `(4, 4)` in the camera frame."""
+
+    def predict(self, depth: np.ndarray, camera: Any = None) -> np.ndarray:
+        raise TypeError(f"{self.name} needs the ground truth: call predict_with_truth")
 
 
 def is_rigid_transform(T, tol: float = 1e-6) -> bool:

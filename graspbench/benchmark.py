@@ -1,0 +1,651 @@
+"""The evaluation protocol of Table I (Schmidt et al. 2018, §IV) for any grasp method, resumable.
+
+Per evaluation object o and sample k (k < `samples_per_object`):
+
+1. the view: a random object pose drawn and rendered exactly as in training (`graspbench.dataset.
+   sample_object_pose`, the task's [camera] and [dataset] settings, the same redraw rules) from the
+   stream `default_rng(SeedSequence(seed, spawn_key=(object_key(o), k, EVAL_STREAM)))` — a stream no
+   training sample uses, on objects no training set contains;
+2. the method's grasp: Z-compensation (if the method wants it), `predict`, the shift added back,
+   then AVPP against the depth image (`graspbench.execution`). A method that raises or returns NaN or
+   a non-rotation is a failure with its reason; the run goes on;
+3. the grasp at the object's true pose: **valid** iff the open hand does not penetrate the full
+   object model; valid grasps are closed (`close_hand`) and scored — force closure, Simox quality and
+   the classical epsilon of the nominal grasp, and the force-closure rate over `perturbations`
+   displaced copies (`evaluate_robustness`, its own stream spawn_key=(object_key(o), k, ROBUST_STREAM)).
+   Invalid grasps score 0 everywhere.
+
+Samples are evaluated in chunks (`chunk_size` samples of one object, the unit of work of a process);
+each finished chunk is written atomically under `data_dir()/evaluations/<task>/<method>/`, so an
+interrupted run resumes where it stopped and gives the same numbers (every draw depends only on
+(seed, object, k)). The results folder `results/<task>/<method>/` is locked while a run writes it.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import multiprocessing
+import os
+import platform
+import queue as queue_mod
+import subprocess
+import sys
+import time
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from graspbench import paths
+from graspbench.errors import GraspbenchError
+from graspbench.io import LockedError, atomic_write_json, atomic_write_text, folder_lock
+
+EVAL_STREAM = 1  # third spawn-key entry of the view streams (training samples use two-entry keys)
+ROBUST_STREAM = 2  # ... of the perturbation streams
+FORMAT_VERSION = 1
+
+
+class EvaluationError(GraspbenchError, RuntimeError):
+    """A run that cannot start or go on: a bad [evaluation] section, a folder locked by another run."""
+
+
+# ---------------------------------------------------------------------- configuration
+@dataclass(frozen=True)
+class EvaluationConfig:
+    """The `[evaluation]` section of a task.
+
+    samples_per_object: executed grasps per object (the paper: 256); perturbations: displaced copies
+    per valid grasp (300); seed: root of the view and perturbation streams; chunk_size: samples per
+    unit of work; protocol: quality protocol (graspbench.quality: "simox" is the paper's); preshape:
+    the hand preshape grasps are executed with (None = open hand, as the planner's grasps);
+    checkpoint: the DCNN `dcnn` means (see graspbench.methods.registry); bootstrap: resamples of the
+    95% confidence intervals; examples: pictures per object in examples.png."""
+
+    samples_per_object: int = 256
+    perturbations: int = 300
+    seed: int = 0
+    chunk_size: int = 16
+    protocol: str = "simox"
+    preshape: str | None = None
+    checkpoint: str | None = None
+    bootstrap: int = 1000
+    examples: int = 1
+
+    @classmethod
+    def from_section(cls, section: dict[str, Any] | None, where: str = "[evaluation]") -> EvaluationConfig:
+        section = dict(section or {})
+        known = set(cls.__dataclass_fields__)
+        unknown = sorted(set(section) - known)
+        if unknown:
+            raise EvaluationError(f"{where}: unknown key(s) {unknown}; known: {sorted(known)}")
+        cfg = cls(**section)
+        for key in ("samples_per_object", "chunk_size", "bootstrap"):
+            if not (isinstance(getattr(cfg, key), int) and getattr(cfg, key) >= 1):
+                raise EvaluationError(f"{where}: {key} must be a positive integer, got {getattr(cfg, key)!r}")
+        if not (isinstance(cfg.perturbations, int) and cfg.perturbations >= 0):
+            raise EvaluationError(f"{where}: perturbations must be an integer >= 0, got {cfg.perturbations!r}")
+        return cfg
+
+    def to_dict(self) -> dict[str, Any]:
+        return dict(self.__dict__)
+
+
+def view_rng(seed: int, obj: str, k: int) -> np.random.Generator:
+    from graspbench.dataset import object_key
+
+    return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(object_key(obj), k, EVAL_STREAM)))
+
+
+def robustness_seed(seed: int, obj: str, k: int) -> np.random.SeedSequence:
+    from graspbench.dataset import object_key
+
+    return np.random.SeedSequence(seed, spawn_key=(object_key(obj), k, ROBUST_STREAM))
+
+
+# ---------------------------------------------------------------------- one object, one process
+class ObjectEvaluator:
+    """Everything one process needs to evaluate samples of one object: the renderer (visual mesh, as
+    in training), the hand + object scene and the scorer (collision hulls), the hand's AVPP polytopes."""
+
+    def __init__(self, task, name: str, hand, polytopes, cfg: EvaluationConfig):
+        from graspbench.dataset import ObjectGeometry, SampleConfig
+        from graspbench.objects import load_object
+        from graspbench.planner import scorer_for
+        from graspbench.render import DepthRenderer
+        from graspbench.sim.scene import HandScene
+
+        self.name, self.cfg, self.hand, self.polytopes = name, cfg, hand, polytopes
+        self.camera = task.camera()
+        self.sample_cfg = SampleConfig.from_section(task.config["dataset"])
+        self.geom = ObjectGeometry.load(name)
+        self.renderer = DepthRenderer.for_mesh(self.geom.vertices, self.geom.faces, self.camera, name=name)
+        asset = load_object(name)
+        self.scene = HandScene(hand, asset.mjcf_model())
+        self.scorer = scorer_for(asset, cfg.protocol)
+
+    def close(self) -> None:
+        self.renderer.close()
+
+    def view(self, k: int) -> tuple[np.ndarray, np.ndarray]:
+        """(T_cam_obj `(4, 4)`, depth `(H, W) float32`) of sample k, drawn as training samples are."""
+        from graspbench.dataset import DatasetError, border_touched, sample_object_pose
+
+        rng = view_rng(self.cfg.seed, self.name, k)
+        c = self.sample_cfg
+        for _ in range(c.max_redraws):
+            T, _z = sample_object_pose(rng, self.geom, self.camera, c)
+            if T is None:
+                continue
+            depth = self.renderer.render(T)
+            mask = depth > 0
+            if int(mask.sum()) < c.min_pixels or border_touched(mask):
+                continue
+            return T, depth
+        raise DatasetError(f"{self.name}: evaluation sample {k}: no view in {c.max_redraws} draws; the object may "
+                           "be too large for the camera's field of view")
+
+    def depth(self, T_cam_obj) -> np.ndarray:
+        return self.renderer.render(np.asarray(T_cam_obj, dtype=np.float64))
+
+    def execute_and_score(self, k: int, T_cam_obj, depth, execution, exec_cfg) -> dict[str, Any]:
+        """Score one executed grasp (an `graspbench.execution.Execution`) at the object's true pose."""
+        from graspbench.evaluation import evaluate_grasp, evaluate_robustness
+        from graspbench.transforms import invert
+
+        rec: dict[str, Any] = {
+            "object": self.name, "sample_index": int(k), "status": execution.status, "reason": execution.reason,
+            "valid": False, "avpp_needed": False, "avpp_distance": 0.0, "avpp_freed": True,
+            "z_shift": float(execution.z_shift), "force_closure": False, "quality": 0.0, "epsilon": 0.0,
+            "robustness": 0.0, "contacts": 0, "perturbation_collisions": 0, "colliding_links": [],
+            "T_cam_obj": np.asarray(T_cam_obj).tolist(),
+            "T_cam_pred": None if execution.T_cam_pred is None else np.asarray(execution.T_cam_pred).tolist(),
+            "T_cam_gcp": None if execution.T_cam_gcp is None else np.asarray(execution.T_cam_gcp).tolist(),
+            "object_pixels": int((depth > 0).sum()),
+        }
+        if execution.avpp is not None:
+            a = execution.avpp
+            rec.update(avpp_needed=bool(a.needed), avpp_distance=float(a.distance), avpp_freed=bool(a.freed))
+        if execution.status != "ok":
+            return rec
+        T_obj_gcp = invert(np.asarray(T_cam_obj)) @ np.asarray(execution.T_cam_gcp)
+        ev = evaluate_grasp(self.scene, self.scorer, T_obj_gcp, self.cfg.preshape)
+        if ev.closing.initial_collision:
+            rec["reason"] = "the hand collides with the object after AVPP: " + ", ".join(ev.closing.colliding_links)
+            rec["colliding_links"] = list(ev.closing.colliding_links)
+            return rec
+        rec.update(valid=True, force_closure=bool(ev.force_closure), contacts=len(ev.contacts),
+                   q=[round(float(x), 6) for x in ev.closing.q],
+                   quality=float(ev.simox_quality) if ev.force_closure else 0.0,
+                   epsilon=float(ev.epsilon), reason=ev.reason)
+        if self.cfg.perturbations > 0 and ev.contacts:
+            rob = evaluate_robustness(self.scene, self.scorer, T_obj_gcp, self.cfg.preshape, n=self.cfg.perturbations,
+                                      seed=robustness_seed(self.cfg.seed, self.name, k), nominal=ev)
+            rec.update(robustness=float(rob.force_closure_rate_all), perturbation_collisions=int(rob.n_collision))
+        elif self.cfg.perturbations == 0:
+            rec["robustness"] = float(ev.force_closure)
+        return rec
+
+
+def run_method(method, depth, camera, exec_cfg, polytopes, truth: tuple[str, np.ndarray] | None = None,
+               prediction=None):
+    """Z-compensation → method → shift back → AVPP for one image. `prediction`: a pose already
+    predicted on the (compensated) image by a batched call, or an Exception it raised."""
+    from graspbench.execution import (Execution, avpp, depth_points, orthonormalize, restore_z, validate_pose,
+                                      z_compensate)
+    from graspbench.methods.base import GroundTruthMethod
+
+    t0 = time.perf_counter()
+    shift = 0.0
+    try:
+        use_z = exec_cfg.z_compensation and getattr(method, "z_compensation", True)
+        image = depth
+        if use_z:
+            image, shift = z_compensate(depth, exec_cfg.distance)
+        if prediction is None:
+            if isinstance(method, GroundTruthMethod):
+                prediction = method.predict_with_truth(image, camera, truth[0], truth[1])
+            else:
+                prediction = method.predict(image, camera)
+        if isinstance(prediction, BaseException):
+            raise prediction
+        T = np.asarray(prediction, dtype=np.float64) if prediction is not None else None
+    except Exception as exc:  # the method's fault: recorded, the run goes on
+        return Execution("failed", f"the method raised {type(exc).__name__}: {exc}"[:500], z_shift=shift)
+    why = validate_pose(T)
+    if why:
+        return Execution("failed", why, z_shift=shift)
+    T = restore_z(orthonormalize(T), shift) if use_z else orthonormalize(T)
+    t1 = time.perf_counter()
+    result = None
+    T_exec = T
+    if exec_cfg.avpp:
+        P, r = depth_points(depth, camera, exec_cfg.point_size)
+        result = avpp(T, P, r, polytopes, step=exec_cfg.step, max_distance=exec_cfg.max_distance)
+        T_exec = result.T_cam_gcp
+    return Execution("ok", "", T, T_exec, shift, result, t1 - t0, time.perf_counter() - t1)
+
+
+# ---------------------------------------------------------------------- worker state
+_WORKER: dict[str, Any] = {"context": None, "objects": {}, "notify": None}
+
+
+class _Context:
+    """Per-process: the task, the method, the hand and its polytopes (built once per run)."""
+
+    def __init__(self, job: dict[str, Any]):
+        from graspbench.execution import ExecutionConfig, HandPolytopes
+        from graspbench.hands import load_hand
+        from graspbench.methods.registry import load_method
+        from graspbench.tasks import load_task
+
+        self.key = job["run_key"]
+        if job.get("task_config") is not None:
+            # the run's task as given to evaluate (overrides included), not the file re-read
+            from graspbench.tasks import Task
+
+            self.task = Task(job.get("task_name") or Path(job["task_path"]).stem, Path(job["task_path"]),
+                             job["task_config"])
+        else:
+            self.task = load_task(job["task_path"])
+        self.cfg = EvaluationConfig.from_section(self.task.config.get("evaluation"))
+        self.exec_cfg = ExecutionConfig.from_section(self.task.config.get("execution"),
+                                                     self.task.config["dataset"]["distance"])
+        self.method = job.get("method_object") or load_method(job["method"], self.task)
+        self.hand = load_hand(self.task.config["hand"])
+        self.polytopes = HandPolytopes.from_hand(self.hand, self.cfg.preshape)
+        self.camera = self.task.camera()
+
+
+def _context(job) -> _Context:
+    ctx = _WORKER["context"]
+    if ctx is None or ctx.key != job["run_key"]:
+        _close_objects()
+        ctx = _WORKER["context"] = _Context(job)
+    return ctx
+
+
+def _object(ctx: _Context, name: str) -> ObjectEvaluator:
+    objs = _WORKER["objects"]
+    if name not in objs:
+        while len(objs) >= 2:
+            objs.pop(next(iter(objs))).close()
+        objs[name] = ObjectEvaluator(ctx.task, name, ctx.hand, ctx.polytopes, ctx.cfg)
+    return objs[name]
+
+
+def _close_objects() -> None:
+    for o in _WORKER["objects"].values():
+        o.close()
+    _WORKER["objects"].clear()
+
+
+def evaluate_chunk(job: dict[str, Any]) -> dict[str, Any]:
+    """Evaluate samples [start, stop) of one object (any process). Returns the chunk dict
+    `{"key", "object", "start", "stop", "records", "seconds"}`."""
+    from graspbench.execution import z_compensate
+    from graspbench.methods.base import GroundTruthMethod
+
+    t0 = time.perf_counter()
+    ctx = _context(job)
+    ev = _object(ctx, job["object"])
+    ks = list(range(job["start"], job["stop"]))
+    views = [ev.view(k) for k in ks]
+    method = ctx.method
+    predictions: list[Any] = [None] * len(ks)
+    if not isinstance(method, GroundTruthMethod) and type(method).predict_batch is not _base_predict_batch():
+        # one batched forward pass (the DCNN); a failure falls back to one call per image
+        try:
+            use_z = ctx.exec_cfg.z_compensation and getattr(method, "z_compensation", True)
+            images = np.stack([z_compensate(d, ctx.exec_cfg.distance)[0] if use_z else d for _, d in views])
+            out = np.asarray(method.predict_batch(images, ctx.camera))
+            if out.shape == (len(ks), 4, 4):
+                predictions = list(out)
+        except Exception:
+            predictions = [None] * len(ks)
+    records = []
+    notify = _WORKER.get("notify")
+    for k, (T_cam_obj, depth), pred in zip(ks, views, predictions):
+        ts = time.perf_counter()
+        ex = run_method(method, depth, ctx.camera, ctx.exec_cfg, ctx.polytopes, (ev.name, T_cam_obj), pred)
+        rec = ev.execute_and_score(k, T_cam_obj, depth, ex, ctx.exec_cfg)
+        rec["seconds"] = round(time.perf_counter() - ts, 4)
+        records.append(rec)
+        if notify is not None:
+            notify(1)
+    return {"format_version": FORMAT_VERSION, "key": job["run_key"], "object": job["object"], "start": job["start"],
+            "stop": job["stop"], "records": records, "seconds": round(time.perf_counter() - t0, 3)}
+
+
+def _base_predict_batch():
+    from graspbench.methods.base import GraspMethod
+
+    return GraspMethod.predict_batch
+
+
+def _worker_init(env: dict[str, str], q) -> None:
+    os.environ.update(env)
+    _WORKER["notify"] = q.put
+
+
+# ---------------------------------------------------------------------- a run
+@dataclass
+class EvalProgress:
+    """What a progress callback gets: samples done (in total, and newly this run), of `total`, and the
+    rate of new samples per second since the start."""
+
+    kind: str
+    done: int
+    total: int
+    new: int
+    seconds: float
+    object: str | None = None
+
+    @property
+    def rate(self) -> float:
+        return self.new / self.seconds if self.seconds > 0 else 0.0
+
+    @property
+    def seconds_left(self) -> float:
+        return (self.total - self.done) / self.rate if self.rate > 0 else float("nan")
+
+
+@dataclass
+class EvalResult:
+    folder: Path
+    table: dict[str, Any]
+    files: dict[str, Path]
+    new_samples: int
+    kept_samples: int
+    seconds: float
+    provenance: dict[str, Any] = field(default_factory=dict)
+
+
+def method_fingerprint(method) -> str:
+    """What identifies a method's behaviour across machines: a DCNN's parameter file digest, else its
+    description."""
+    desc = dict(method.describe())
+    ckpt = getattr(method, "checkpoint_dir", None)
+    if ckpt is not None:
+        params = Path(ckpt) / "params.msgpack"
+        desc.pop("checkpoint", None)
+        if params.is_file():
+            desc["params_sha256"] = hashlib.sha256(params.read_bytes()).hexdigest()
+    return hashlib.sha256(json.dumps(desc, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
+def evaluation_key(task, method_spec: str, fingerprint: str) -> str:
+    """What a chunk's records depend on: the task sections the protocol reads, the method, its
+    fingerprint. Chunks written under another key are recomputed."""
+    from graspbench.tasks import canonical_json
+
+    c = task.config
+    part = {"hand": c["hand"], "eval": c["objects"]["eval"], "camera": c["camera"], "dataset": c["dataset"],
+            "planner": c["planner"], "evaluation": {k: v for k, v in (c.get("evaluation") or {}).items()
+                                                    if k not in ("bootstrap", "examples", "chunk_size")},
+            "execution": c.get("execution") or {}, "method": method_spec, "fingerprint": fingerprint,
+            "format": FORMAT_VERSION}
+    return hashlib.sha256(canonical_json(part).encode()).hexdigest()[:24]
+
+
+def work_dir(task_name: str, slug: str) -> Path:
+    return paths.data_dir() / "evaluations" / task_name / slug
+
+
+def results_folder(task_name: str, slug: str) -> Path:
+    return paths.results_dir() / task_name / slug
+
+
+def chunk_path(folder: Path, obj: str, start: int) -> Path:
+    return folder / "chunks" / f"{obj}-{start:04d}.json"
+
+
+def read_chunk(path: Path, key: str) -> dict[str, Any] | None:
+    """A finished chunk of this run, or None (missing, corrupt, or from another configuration)."""
+    try:
+        c = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+    if not isinstance(c, dict) or c.get("key") != key or len(c.get("records", [])) != c.get("stop", 0) - c.get("start", 0):
+        return None
+    return c
+
+
+def git_commit() -> str:
+    try:
+        root = Path(__file__).resolve().parent.parent
+        sha = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, timeout=10).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root, capture_output=True,
+                               text=True, timeout=10).stdout.strip()
+        return (sha or "unknown") + ("+dirty" if dirty else "")
+    except Exception:
+        return "unknown"
+
+
+def versions() -> dict[str, str]:
+    from importlib.metadata import PackageNotFoundError, version
+
+    out = {"python": platform.python_version()}
+    for pkg in ("graspbench", "mujoco", "numpy", "scipy", "jax", "flax", "trimesh", "coacd"):
+        try:
+            out[pkg] = version(pkg)
+        except PackageNotFoundError:
+            pass
+    return out
+
+
+def evaluate(task, method_spec: str = "dcnn", *, workers: int | None = None, method=None,
+             progress: Callable[[EvalProgress], None] | None = None, max_chunks: int | None = None,
+             command: str | None = None, write_results: bool = True) -> EvalResult:
+    """Run (or resume) the evaluation of `method_spec` on `task`; write the results folder.
+
+    `method`: an already built GraspMethod instead of loading `method_spec` (tests; used in-process
+    only: workers=1). `max_chunks`: stop after that many new chunks (tests of resumption; the table
+    is then not written and `table` is empty)."""
+    from graspbench.methods.registry import load_method, method_slug
+
+    t0 = time.perf_counter()
+    cfg = EvaluationConfig.from_section(task.config.get("evaluation"), f"{task.path}: [evaluation]")
+    slug = method_slug(method_spec)
+    method = method or load_method(method_spec, task)
+    fp = method_fingerprint(method)
+    key = evaluation_key(task, method_spec, fp)
+    folder = results_folder(task.name, slug)
+    work = work_dir(task.name, slug)
+    workers = max(1, int(workers)) if workers is not None else max(1, min(os.cpu_count() or 1, 8))
+    try:
+        with folder_lock(folder), folder_lock(work):
+            return _evaluate_locked(task, method_spec, method, cfg, key, fp, folder, work, workers, progress,
+                                    max_chunks, command, write_results, t0)
+    except LockedError as exc:
+        raise EvaluationError(f"{exc}; wait for it to finish (two runs on one results folder would corrupt it)") from exc
+
+
+def _evaluate_locked(task, method_spec, method, cfg, key, fp, folder, work, workers, progress, max_chunks, command,
+                     write_results, t0) -> EvalResult:
+    objects = list(task.config["objects"]["eval"])
+    plan = [(o, s, min(s + cfg.chunk_size, cfg.samples_per_object))
+            for o in objects for s in range(0, cfg.samples_per_object, cfg.chunk_size)]
+    chunks: dict[tuple[str, int], dict[str, Any]] = {}
+    todo = []
+    for o, s, e in plan:
+        c = read_chunk(chunk_path(work, o, s), key)
+        if c is not None and c["stop"] == e:
+            chunks[(o, s)] = c
+        else:
+            todo.append((o, s, e))
+    for stray in (work / "chunks").glob(".*.tmp") if (work / "chunks").is_dir() else []:
+        stray.unlink(missing_ok=True)
+    total = len(objects) * cfg.samples_per_object
+    kept = sum(len(c["records"]) for c in chunks.values())
+    state = {"done": kept, "new": 0}
+    t_start = time.perf_counter()
+
+    def emit(kind: str, obj: str | None = None) -> None:
+        if progress:
+            progress(EvalProgress(kind, state["done"], total, state["new"], time.perf_counter() - t_start, obj))
+
+    if max_chunks is not None:
+        todo = todo[: max(0, int(max_chunks))]
+    run_key = key
+    jobs = [{"run_key": run_key, "task_path": str(task.path), "task_name": task.name, "task_config": task.config,
+             "method": method_spec, "object": o, "start": s, "stop": e}
+            for o, s, e in todo]
+
+    def finished(c: dict[str, Any]) -> None:
+        atomic_write_json(chunk_path(work, c["object"], c["start"]), c)
+        chunks[(c["object"], c["start"])] = c
+        emit("chunk", c["object"])
+
+    emit("start")
+    in_process = workers == 1 or len(jobs) <= 1
+    if jobs and in_process:
+        from graspbench.render import select_backend
+
+        select_backend()
+
+        def notify(n: int) -> None:
+            state["done"] += n
+            state["new"] += n
+            emit("sample")
+
+        _WORKER["notify"] = notify
+        try:
+            _WORKER["context"] = None
+            for job in jobs:
+                finished(evaluate_chunk({**job, "method_object": method}))
+        finally:
+            _WORKER["notify"] = None
+            _close_objects()
+            _WORKER["context"] = None
+    elif jobs:
+        _run_pool(jobs, workers, state, finished, emit)
+    complete = len(chunks) == len(plan)
+    if not complete or not write_results:
+        return EvalResult(folder, {}, {}, state["new"], kept, time.perf_counter() - t0)
+    records = [r for o, s, _ in plan for r in chunks[(o, s)]["records"]]
+    compute = sum(c.get("seconds", 0.0) for c in chunks.values())
+    meta = {
+        "task": task.name, "task_file": _rel(task.path), "task_hash": task.hash, "method": method_spec,
+        "method_description": method.describe(), "method_fingerprint": fp, "evaluation_key": key,
+        "samples_per_object": cfg.samples_per_object, "perturbations": cfg.perturbations, "seed": cfg.seed,
+        "protocol": cfg.protocol, "execution": task.config.get("execution") or {},
+        "commit": git_commit(), "versions": versions(),
+        "command": command or f"python -m graspbench run --task {task.name} --method {method_spec}",
+        "seconds": round(compute, 1), "wall_seconds_this_run": round(time.perf_counter() - t0, 1),
+        "workers": workers, "machine": {"cpus": os.cpu_count(), "platform": platform.platform()},
+        "date": time.strftime("%Y-%m-%d"),
+    }
+    files = write_results_folder(folder, records, objects, cfg, meta, task)
+    return EvalResult(folder, files.pop("_table"), files, state["new"], kept, time.perf_counter() - t0, meta)
+
+
+def _rel(p) -> str:
+    try:
+        return str(Path(p).resolve().relative_to(paths.REPO_ROOT))
+    except Exception:
+        return str(p)
+
+
+def write_results_folder(folder: Path, records: list[dict], objects: list[str], cfg: EvaluationConfig, meta: dict,
+                         task) -> dict[str, Any]:
+    """table1.md/.csv/.json, samples.csv, provenance.json and examples.png; then the leaderboard."""
+    from graspbench import leaderboard, report
+
+    table = report.aggregate(records, seed=cfg.seed, n_boot=cfg.bootstrap, objects=objects)
+    title = f"Table I — task `{meta['task']}`, method `{meta['method']}`"
+    files: dict[str, Any] = dict(report.write_table(folder, table, title=title, meta=meta))
+    files["samples"] = write_samples_csv(folder / "samples.csv", records)
+    atomic_write_json(folder / "provenance.json", meta)
+    files["provenance"] = folder / "provenance.json"
+    try:
+        files["examples"] = _examples(folder, records, task, cfg)
+    except Exception as exc:  # a picture must never cost the table
+        import warnings
+
+        warnings.warn(f"{folder}: examples.png not drawn: {type(exc).__name__}: {exc}")
+    try:
+        leaderboard.rebuild()
+    except Exception as exc:
+        import warnings
+
+        warnings.warn(f"leaderboard not rebuilt: {type(exc).__name__}: {exc}")
+    files["_table"] = table
+    return files
+
+
+SAMPLE_COLUMNS = ("object", "sample_index", "status", "valid", "avpp_needed", "avpp_distance", "z_shift",
+                  "force_closure", "robustness", "quality", "epsilon", "contacts", "perturbation_collisions",
+                  "object_pixels", "seconds", "reason")
+
+
+def write_samples_csv(path: Path, records: list[dict]) -> Path:
+    """One row per evaluated sample (the grasp poses stay in the work folder's chunk files)."""
+    import csv
+    import io
+
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(SAMPLE_COLUMNS)
+    for r in records:
+        w.writerow([(f"{r[c]:.6g}" if isinstance(r[c], float) else r[c]) for c in SAMPLE_COLUMNS])
+    return atomic_write_text(path, buf.getvalue())
+
+
+def _examples(folder: Path, records: list[dict], task, cfg: EvaluationConfig) -> Path:
+    from graspbench import report
+
+    cache: dict[str, Any] = {}
+
+    def depth_of(rec: dict) -> np.ndarray:
+        from graspbench.dataset import ObjectGeometry
+        from graspbench.render import DepthRenderer
+
+        if rec["object"] not in cache:
+            g = ObjectGeometry.load(rec["object"])
+            cache[rec["object"]] = DepthRenderer.for_mesh(g.vertices, g.faces, task.camera(), name=g.name)
+        return cache[rec["object"]].render(np.asarray(rec["T_cam_obj"]))
+
+    try:
+        return report.draw_examples(records, folder / "examples.png", camera=task.camera(), depth_of=depth_of,
+                                    per_object=cfg.examples,
+                                    scene_image_of=report.scene_image_from_record(task.config["hand"]))
+    finally:
+        for r in cache.values():
+            r.close()
+
+
+def _run_pool(jobs, workers: int, state, finished, emit) -> None:
+    from graspbench.render import backend_env, select_backend
+
+    backend = select_backend()
+    ctx = multiprocessing.get_context("spawn")
+    q = ctx.Queue()
+    env = {**backend_env(backend), "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
+    last = 0.0
+    with ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=ctx, initializer=_worker_init,
+                             initargs=(env, q)) as pool:
+        pending = {pool.submit(evaluate_chunk, job) for job in jobs}
+        try:
+            while pending:
+                done, pending = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
+                while True:
+                    try:
+                        n = q.get_nowait()
+                    except queue_mod.Empty:
+                        break
+                    state["done"] += n
+                    state["new"] += n
+                for fut in done:
+                    finished(fut.result())
+                now = time.perf_counter()
+                if now - last > 0.5:
+                    emit("sample")
+                    last = now
+        except BaseException:
+            for fut in pending:
+                fut.cancel()
+            raise

@@ -1,0 +1,118 @@
+"""Baseline methods for the leaderboard: what a learned method has to beat, and an upper bound.
+
+* `CentroidMethod` — approach the centroid of the object's visible surface along the viewing ray,
+  finger row as close to the image's "down" as the approach allows (fixed roll, like Φ).
+* `RandomMethod` — a uniformly random orientation at that same centroid.
+* `OracleMethod` — the planner's grasp that the dataset generator would have selected for this very
+  view (the lowest penalty relative to Φ, paper III-C), using the object's true pose and grasp
+  database: what the DCNN is trained to output, so an upper bound of the pipeline.
+
+All read the camera (`graspbench.render.PinholeCamera`: `focal`, `cx`, `cy`, `width`, `height`) and
+work on the real geometry, so they skip Z-compensation; AVPP applies to them as to any method.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from typing import Any
+
+import numpy as np
+
+from graspbench.methods.base import GraspMethod, GroundTruthMethod
+from graspbench.transforms import make_pose
+
+
+def surface_centroid(depth, camera) -> np.ndarray:
+    """Mean camera-frame point `(3,)` (m) of the object pixels of `depth`."""
+    from graspbench.execution import check_depth
+    from graspbench.render import backproject
+
+    return backproject(check_depth(depth), camera).mean(axis=0)
+
+
+def viewing_ray_frame(p, up_hint=(0.0, 1.0, 0.0)) -> np.ndarray:
+    """Rotation `(3, 3)` whose z points from the camera through `p` and whose y is the closest
+    direction to `up_hint` (camera y = image down) orthogonal to it."""
+    z = np.asarray(p, dtype=np.float64) / np.linalg.norm(p)
+    y = np.asarray(up_hint, dtype=np.float64) - z * (z @ up_hint)
+    if np.linalg.norm(y) < 1e-6:
+        y = np.array([1.0, 0.0, 0.0]) - z * z[0]
+    y /= np.linalg.norm(y)
+    return np.stack([np.cross(y, z), y, z], axis=1)
+
+
+class CentroidMethod(GraspMethod):
+    """GCP at the visible surface centroid, approach along the viewing ray, fixed roll."""
+
+    name = "centroid"
+    z_compensation = False
+
+    def predict(self, depth: np.ndarray, camera: Any = None) -> np.ndarray:
+        p = surface_centroid(depth, camera)
+        return make_pose(viewing_ray_frame(p), p)
+
+
+class RandomMethod(GraspMethod):
+    """GCP at the visible surface centroid, orientation uniform on SO(3). The draw is seeded by
+    `seed` and the image's bytes, so the same image always gets the same grasp (resumable runs)."""
+
+    name = "random"
+    z_compensation = False
+
+    def __init__(self, seed: int = 0):
+        self.seed = int(seed)
+
+    def predict(self, depth: np.ndarray, camera: Any = None) -> np.ndarray:
+        from graspbench.dataset import random_rotation
+
+        d = np.ascontiguousarray(depth, dtype=np.float32)
+        key = int.from_bytes(hashlib.sha256(d.tobytes()).digest()[:8], "little")
+        rng = np.random.default_rng(np.random.SeedSequence(self.seed, spawn_key=(key,)))
+        return make_pose(random_rotation(rng), surface_centroid(d, camera))
+
+    def describe(self) -> dict[str, Any]:
+        return {**super().describe(), "seed": self.seed}
+
+
+class OracleMethod(GroundTruthMethod):
+    """The grasp-database grasp the dataset would label this view with (`graspbench.dataset.select_grasp`).
+
+    hand: hand name (whose grasp databases to read); phi `(4, 4)`, theta m, omega rad: the task's
+    selection settings. Databases are read once per object."""
+
+    name = "oracle"
+
+    def __init__(self, hand: str, phi, theta: float, omega: float):
+        self.hand, self.phi, self.theta, self.omega = hand, np.asarray(phi, dtype=np.float64), float(theta), float(omega)
+        self._poses: dict[str, np.ndarray] = {}
+
+    @classmethod
+    def for_task(cls, task) -> OracleMethod:
+        from graspbench.dataset import SampleConfig
+
+        cfg = SampleConfig.from_section(task.config["dataset"])
+        return cls(task.config["hand"], cfg.phi, cfg.theta, cfg.omega)
+
+    def poses(self, object_name: str) -> np.ndarray:
+        if object_name not in self._poses:
+            from graspbench.grasp_db import GraspDatabaseError, db_path, read_db
+
+            path = db_path(self.hand, object_name)
+            if not path.is_file():
+                raise GraspDatabaseError(f"{path}: no grasp database for {object_name!r}; the oracle needs one "
+                                         f"(python -m graspbench plan --objects {object_name})")
+            db = read_db(path)
+            if len(db) == 0:
+                raise GraspDatabaseError(f"{path}: the grasp database of {object_name!r} is empty")
+            self._poses[object_name] = db.poses
+        return self._poses[object_name]
+
+    def predict_with_truth(self, depth, camera, object_name: str, T_cam_obj) -> np.ndarray:
+        from graspbench.dataset import select_grasp
+
+        T = np.matmul(np.asarray(T_cam_obj, dtype=np.float64), self.poses(object_name))
+        i, _ = select_grasp(T, self.phi, self.theta, self.omega)
+        return T[i]
+
+    def describe(self) -> dict[str, Any]:
+        return {**super().describe(), "hand": self.hand, "theta": self.theta, "omega": self.omega}

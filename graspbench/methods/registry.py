@@ -1,0 +1,90 @@
+"""Method names on the command line → `GraspMethod` instances.
+
+    dcnn                 the task's DCNN checkpoint ([evaluation] checkpoint, default "<task>-cpu",
+                         looked up in data/models then assets/models)
+    dcnn:NAME_OR_PATH    a given checkpoint folder
+    oracle | centroid | random
+    package.module:Class a user's method: `Class(task=task)` if it takes `task`, else `Class()`
+
+`method_slug` is the results folder a method's results go to (results/<task>/<slug>/).
+"""
+
+from __future__ import annotations
+
+import importlib
+import inspect
+import re
+
+from graspbench.errors import GraspbenchError
+from graspbench.methods.base import GraspMethod
+
+BUILTIN = ("dcnn", "oracle", "centroid", "random")
+
+
+class MethodError(GraspbenchError, ValueError):
+    """An unknown method name, or a plug-in that cannot be imported or is not a GraspMethod."""
+
+
+def dcnn_checkpoint(task) -> str:
+    """The checkpoint `dcnn` means for a task: [evaluation] checkpoint, else a model trained or shipped
+    for the task, else the shipped table1-cpu."""
+    from graspbench import paths
+
+    ev = task.config.get("evaluation", {}) or {}
+    if ev.get("checkpoint"):
+        return str(ev["checkpoint"])
+    for name in (f"{task.name}-cpu", "table1-cpu"):
+        for root in (paths.data_dir() / "models", paths.assets_dir() / "models"):
+            if (root / name / "config.json").is_file():
+                return name
+    raise MethodError(f"no DCNN checkpoint for task {task.name!r}: train one (python -m graspbench train --task "
+                      f"{task.name}) or set [evaluation] checkpoint in {task.path}")
+
+
+def load_method(spec: str, task) -> GraspMethod:
+    """The method named by `spec` (see the module docstring), configured for `task`."""
+    from graspbench.methods import baselines
+
+    if spec == "dcnn" or spec.startswith("dcnn:"):
+        from graspbench.methods.dcnn import DcnnMethod
+
+        ckpt = spec[5:] if spec.startswith("dcnn:") else dcnn_checkpoint(task)
+        m = DcnnMethod(ckpt)
+        m.name = "dcnn" if spec == "dcnn" else m.name
+        return m
+    if spec == "oracle":
+        return baselines.OracleMethod.for_task(task)
+    if spec == "centroid":
+        return baselines.CentroidMethod()
+    if spec == "random":
+        seed = int((task.config.get("evaluation", {}) or {}).get("seed", 0))
+        return baselines.RandomMethod(seed=seed)
+    if ":" not in spec:
+        raise MethodError(f"unknown method {spec!r}: use one of {', '.join(BUILTIN)}, dcnn:CHECKPOINT, or "
+                          "package.module:Class for your own GraspMethod")
+    module_name, _, attr = spec.partition(":")
+    try:
+        module = importlib.import_module(module_name)
+    except Exception as exc:
+        raise MethodError(f"method {spec!r}: cannot import module {module_name!r}: {exc}") from exc
+    cls = getattr(module, attr, None)
+    if cls is None:
+        raise MethodError(f"method {spec!r}: module {module_name!r} has no {attr!r}")
+    try:
+        takes_task = "task" in inspect.signature(cls).parameters
+        method = cls(task=task) if takes_task else cls()
+    except Exception as exc:
+        raise MethodError(f"method {spec!r}: constructing {attr} failed: {exc}") from exc
+    if not isinstance(method, GraspMethod):
+        raise MethodError(f"method {spec!r}: {attr} is not a graspbench.methods.GraspMethod "
+                          "(subclass it and implement predict(depth, camera) -> 4x4 pose)")
+    if getattr(method, "name", "method") == "method":
+        method.name = attr
+    return method
+
+
+def method_slug(spec: str) -> str:
+    """Folder name for a method spec: builtins as they are, others with unsafe characters replaced."""
+    if spec in BUILTIN:
+        return spec
+    return re.sub(r"[^A-Za-z0-9_.-]+", "-", spec).strip("-") or "method"

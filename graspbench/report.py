@@ -1,0 +1,507 @@
+"""Table I from per-sample evaluation records: aggregation with bootstrap CIs, md/csv/json, pictures.
+
+The evaluation runner (`graspbench.benchmark`) writes one record (a JSON-able dict) per evaluated
+depth image; this module only reads them, so a table can be rebuilt from saved records at any time
+without re-simulating. Record keys used here: object, sample_index, status ("ok"/"failed"), reason,
+valid, avpp_needed, avpp_distance (m), force_closure (nominal), quality, epsilon, robustness (FC rate
+over the displaced copies), T_cam_obj, T_cam_pred, T_cam_gcp.
+
+Columns follow Schmidt et al. (ICRA 2018), Table I: "Grasp is valid" = share of samples whose open
+hand, after AVPP, is not in collision with the full object model; "Average Force Closure" = mean over
+all samples of the force-closure rate over the displaced copies (invalid and failed samples count 0);
+"Quality" = Simox quality of the nominal grasp (0 when invalid or not force closure); "AVPP necessary"
+= share of samples AVPP moved. Beyond the paper: nominal force closure, classical Ferrari–Canny
+epsilon, mean AVPP distance and the number of failed samples.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+import warnings
+import zlib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+# ---------------------------------------------------------------------- the paper's Table I
+# Schmidt et al. 2018, Table I, as fractions (the paper prints percentages and "0,12"-style decimals).
+PAPER_TABLE1: dict[str, dict[str, float]] = {
+    name: {"valid": v / 100, "force_closure": fc / 100, "quality": q, "avpp": a / 100}
+    for name, v, fc, q, a in [
+        ("bottle3", 82, 40, 0.12, 42),
+        ("salt", 94, 63, 0.29, 57),
+        ("oil", 91, 74, 0.19, 40),
+        ("hammer10", 91, 37, 0.11, 75),
+        ("cup", 100, 78, 0.32, 51),
+        ("appletea", 81, 50, 0.20, 59),
+        ("apple", 100, 90, 0.35, 6),
+        ("cheerios", 66, 12, 0.04, 89),
+        ("bottle4", 96, 80, 0.36, 32),
+        ("bottle5", 93, 82, 0.32, 22),
+        ("banana", 96, 43, 0.15, 53),
+        ("bleach", 96, 84, 0.32, 18),
+        ("hammer11", 93, 46, 0.10, 68),
+        ("spraybottle", 88, 58, 0.13, 48),
+        ("softcake", 66, 22, 0.11, 85),
+        ("hammer8", 89, 27, 0.06, 83),
+        ("softball", 95, 74, 0.27, 37),
+        ("spam12_oz", 81, 63, 0.18, 54),
+        ("hammer7", 89, 26, 0.06, 78),
+    ]
+}
+PAPER_KEYS = ("valid", "force_closure", "quality", "avpp")
+
+
+def _paper_mean(names) -> dict[str, float]:
+    rows = [PAPER_TABLE1[n] for n in names if n in PAPER_TABLE1]
+    if not rows:
+        return {}
+    return {k: float(np.mean([r[k] for r in rows])) for k in PAPER_KEYS}
+
+
+PAPER_MEAN: dict[str, float] = _paper_mean(PAPER_TABLE1)
+
+
+# ---------------------------------------------------------------------- columns
+@dataclass(frozen=True)
+class Column:
+    """One Table I column: `key` in the aggregated table, `header` in the Markdown, `kind` says how to
+    print it ("rate" as %, "score" with 2 decimals, "epsilon" with 3, "mm", "count"), `paper` whether
+    the paper has it, `source` the record key averaged (None for derived columns)."""
+
+    key: str
+    header: str
+    kind: str
+    paper: bool
+    source: str | None
+    description: str
+
+
+COLUMNS: tuple[Column, ...] = (
+    Column("valid", "Grasp is valid", "rate", True, "valid",
+           "share of samples whose open hand, after AVPP, is not in collision with the full object model"),
+    Column("force_closure", "Average Force Closure", "rate", True, "robustness",
+           "mean over all samples of the force-closure rate over the displaced copies (invalid = 0)"),
+    Column("quality", "Quality", "score", True, "quality",
+           "mean Simox quality of the nominal grasp (0 when invalid or not force closure)"),
+    Column("avpp", "AVPP necessary", "rate", True, "avpp_needed",
+           "share of samples whose initial pose collided with the mapped depth pixels, so AVPP moved the hand"),
+    Column("nominal_force_closure", "Nominal FC", "rate", False, "force_closure",
+           "share of samples whose nominal (undisplaced) grasp has force closure (invalid = 0)"),
+    Column("epsilon", "Classical ε", "epsilon", False, "epsilon",
+           "mean classical Ferrari–Canny epsilon of the nominal grasp (0 when invalid or not force closure)"),
+    Column("avpp_distance_mm", "AVPP distance", "mm", False, None,
+           "mean distance AVPP moved the hand back, over the samples where it was needed"),
+    Column("failures", "Failures", "count", False, None,
+           "samples where the method raised or returned a non-finite or non-rotation pose (scored as invalid)"),
+)
+# The columns with a per-sample value, a mean and a bootstrap CI, in order.
+METRICS: tuple[str, ...] = tuple(c.key for c in COLUMNS if c.source is not None)
+_SOURCE = {c.key: c.source for c in COLUMNS if c.source is not None}
+# Scores that are 0 by definition when the grasp is invalid or the sample failed.
+_ZERO_WHEN_INVALID = ("force_closure", "quality", "nominal_force_closure", "epsilon")
+
+
+def _finite(x: Any) -> float:
+    """A record value as float; missing, None or non-finite → 0 (a broken score never counts as good)."""
+    try:
+        v = float(x)
+    except (TypeError, ValueError):
+        return 0.0
+    return v if math.isfinite(v) else 0.0
+
+
+def sample_values(record: dict) -> dict[str, float]:
+    """The per-sample value of every metric. Failed samples are invalid with all scores 0, and an invalid
+    grasp scores 0 whatever the runner wrote, as in the paper."""
+    ok = record.get("status", "ok") == "ok"
+    vals = {k: _finite(record.get(src, 0.0)) for k, src in _SOURCE.items()}
+    valid = ok and bool(record.get("valid", False))
+    vals["valid"] = float(valid)
+    vals["avpp"] = float(ok and bool(record.get("avpp_needed", False)))
+    if not valid:
+        for k in _ZERO_WHEN_INVALID:
+            vals[k] = 0.0
+    vals["nominal_force_closure"] = float(vals["nominal_force_closure"] > 0)
+    vals["force_closure"] = min(max(vals["force_closure"], 0.0), 1.0)
+    return vals
+
+
+# ---------------------------------------------------------------------- aggregation
+def _object_rng(seed: int, name: str) -> np.random.Generator:
+    """A generator per (seed, object): an object's CI does not depend on which other objects are in the
+    table or in what order."""
+    return np.random.default_rng([int(seed), zlib.crc32(name.encode("utf-8"))])
+
+
+def aggregate(records: list[dict], *, seed: int = 0, n_boot: int = 1000, objects: list[str] | None = None) -> dict:
+    """Per-object Table I rows with 95% percentile bootstrap CIs, a mean row and the paper's values.
+
+    Each object's samples are resampled with replacement `n_boot` times; the mean row's CI uses, per
+    replicate, the mean over objects of the per-object replicate means (so objects weigh equally, as in
+    a mean over Table I rows). With `objects`, rows come in that order (an object without records gets an
+    empty row) and records of other objects are left out. Deterministic for the same records, seed and n_boot."""
+    if int(n_boot) < 1:
+        raise ValueError(f"aggregate: n_boot must be >= 1, got {n_boot}")
+    groups: dict[str, list[dict]] = {}
+    for name in objects or []:
+        groups[name] = []
+    for r in records:
+        name = str(r["object"])
+        if objects is not None and name not in groups:
+            continue
+        groups.setdefault(name, []).append(r)
+    rows, boots = [], []
+    for name, recs in groups.items():
+        recs = sorted(recs, key=lambda r: int(r.get("sample_index", 0)))
+        row: dict[str, Any] = {"object": name, "samples": len(recs),
+                               "failures": sum(r.get("status", "ok") != "ok" for r in recs)}
+        if recs:
+            X = np.array([[sample_values(r)[k] for k in METRICS] for r in recs], dtype=np.float64)
+            idx = _object_rng(seed, name).integers(0, len(recs), size=(int(n_boot), len(recs)))
+            B = X[idx].mean(axis=1)  # (n_boot, metrics)
+            boots.append(B)
+            means = X.mean(axis=0)
+            lo, hi = np.percentile(B, [2.5, 97.5], axis=0)
+            for j, k in enumerate(METRICS):
+                row[k] = float(means[j])
+                row[f"{k}_ci"] = [float(lo[j]), float(hi[j])]
+            d = [1000.0 * _finite(r.get("avpp_distance", 0.0)) for r in recs
+                 if r.get("status", "ok") == "ok" and r.get("avpp_needed")]
+            row["avpp_distance_mm"] = float(np.mean(d)) if d else None
+        else:
+            for k in METRICS:
+                row[k] = None
+                row[f"{k}_ci"] = [None, None]
+            row["avpp_distance_mm"] = None
+        rows.append(row)
+    mean: dict[str, Any] = {"object": "mean", "samples": sum(r["samples"] for r in rows),
+                            "failures": sum(r["failures"] for r in rows)}
+    filled = [r for r in rows if r["samples"]]
+    if filled:
+        M = np.mean(np.stack(boots), axis=0)  # (n_boot, metrics): mean over objects per replicate
+        lo, hi = np.percentile(M, [2.5, 97.5], axis=0)
+        for j, k in enumerate(METRICS):
+            mean[k] = float(np.mean([r[k] for r in filled]))
+            mean[f"{k}_ci"] = [float(lo[j]), float(hi[j])]
+    else:
+        for k in METRICS:
+            mean[k] = None
+            mean[f"{k}_ci"] = [None, None]
+    d = [r["avpp_distance_mm"] for r in filled if r["avpp_distance_mm"] is not None]
+    mean["avpp_distance_mm"] = float(np.mean(d)) if d else None
+    names = [r["object"] for r in rows]
+    paper = {"objects": {n: dict(PAPER_TABLE1[n]) for n in names if n in PAPER_TABLE1},
+             "mean": _paper_mean(names), "mean_all": dict(PAPER_MEAN)}
+    return {"objects": rows, "mean": mean, "paper": paper, "metrics": list(METRICS),
+            "bootstrap": {"n_boot": int(n_boot), "seed": int(seed), "level": 0.95, "kind": "percentile"}}
+
+
+# ---------------------------------------------------------------------- formatting
+def _fmt(kind: str, v: Any) -> str:
+    if v is None or (isinstance(v, float) and not math.isfinite(v)):
+        return "–"
+    if kind == "rate":
+        return f"{100 * v:.0f}%"
+    if kind == "score":
+        return f"{v:.2f}"
+    if kind == "epsilon":
+        return f"{v:.3f}"
+    if kind == "mm":
+        return f"{v:.1f} mm"
+    return str(int(v))
+
+
+def _fmt_ci(kind: str, v: Any, ci) -> str:
+    if v is None or ci is None or ci[0] is None:
+        return "–"
+    if kind == "rate":
+        return f"{100 * v:.0f}% [{100 * ci[0]:.0f}–{100 * ci[1]:.0f}%]"
+    f = {"score": "{:.2f}", "epsilon": "{:.3f}"}.get(kind, "{:.3g}")
+    return f"{f.format(v)} [{f.format(ci[0])}–{f.format(ci[1])}]"
+
+
+def _md_table(header: list[str], rows: list[list[str]]) -> str:
+    lines = ["| " + " | ".join(header) + " |", "|" + "|".join(["---"] + ["---:"] * (len(header) - 1)) + "|"]
+    lines += ["| " + " | ".join(r) + " |" for r in rows]
+    return "\n".join(lines)
+
+
+def markdown(table: dict, *, title: str, meta: dict) -> str:
+    """Table I as Markdown: ours (paper) per object and a mean row, the CIs, and the provenance."""
+    cols = {c.key: c for c in COLUMNS}
+    paper = table.get("paper", {})
+    p_obj, p_mean = paper.get("objects", {}), paper.get("mean", {})
+    n_pert = meta.get("perturbations", "N")
+    header = (["Object"] + [cols[k].header for k in PAPER_KEYS]
+              + ["Nominal FC", "Classical ε", "AVPP distance", "Failures"])
+
+    def main_row(row: dict, p: dict, bold: bool) -> list[str]:
+        name = f"**{row['object']}**" if bold else row["object"]
+        cells = [name]
+        for k in PAPER_KEYS:
+            ours = _fmt(cols[k].kind, row.get(k))
+            cells.append(f"{ours} ({_fmt(cols[k].kind, p[k])})" if k in p else f"{ours} (–)")
+        cells += [_fmt("rate", row.get("nominal_force_closure")), _fmt("epsilon", row.get("epsilon")),
+                  _fmt("mm", row.get("avpp_distance_mm")), str(int(row.get("failures", 0)))]
+        return [f"**{c}**" if bold and i else c for i, c in enumerate(cells)]
+
+    rows = [main_row(r, p_obj.get(r["object"], {}), False) for r in table["objects"]]
+    rows.append(main_row(table["mean"], p_mean, True))
+    ci_keys = list(METRICS)
+    ci_header = ["Object", "samples"] + [cols[k].header for k in ci_keys]
+    ci_rows = [[r["object"], str(r["samples"])]
+               + [_fmt_ci(cols[k].kind, r.get(k), r.get(f"{k}_ci")) for k in ci_keys] for r in table["objects"]]
+    m = table["mean"]
+    ci_rows.append(["**mean**", str(m["samples"])]
+                   + [_fmt_ci(cols[k].kind, m.get(k), m.get(f"{k}_ci")) for k in ci_keys])
+    boot = table.get("bootstrap", {})
+    parts = [
+        f"# {title}",
+        "",
+        "Columns as in Table I of Schmidt et al. (ICRA 2018). **Grasp is valid**: the open hand, after AVPP, "
+        "is not in collision with the full object model. **Average Force Closure**: per sample, the share of "
+        f"{n_pert} slightly displaced copies of the grasp that have force closure, averaged over all samples; "
+        "invalid (and failed) samples count 0. **Quality**: Simox grasp quality of the nominal grasp, 0 when "
+        "it is invalid or not force closure. **AVPP necessary**: share of samples whose initial pose collided "
+        "with the mapped depth pixels, so AVPP moved the hand back. Beyond the paper: **Nominal FC** (share "
+        "of nominal grasps with force closure), **Classical ε** (Ferrari–Canny epsilon of the nominal grasp, "
+        "0 when invalid or not FC), **AVPP distance** (mean distance AVPP moved the hand, where it did) and "
+        "**Failures** (samples where the method raised or returned no usable pose; scored as invalid).",
+        "",
+        "Each cell is `ours (paper)`. The paper's values are on the paper's objects; ours are on graspbench's "
+        "stand-in objects of the same names (YCB meshes or procedural stand-ins, see docs/objects.md), so the "
+        "two sit side by side for orientation, not as an exact match. The mean row's paper value is the mean "
+        "of the paper's rows for the objects in this table.",
+        "",
+        _md_table(header, rows),
+        "",
+        "## 95% confidence intervals",
+        "",
+        f"Percentile bootstrap over each object's samples ({boot.get('n_boot', '?')} resamples, seed "
+        f"{boot.get('seed', '?')}); the mean row resamples within every object and averages over objects.",
+        "",
+        _md_table(ci_header, ci_rows),
+        "",
+        "## Provenance",
+        "",
+    ]
+    order = ["task", "task_hash", "method", "samples_per_object", "perturbations", "seed", "commit", "command",
+             "seconds", "date"]
+    keys = [k for k in order if k in meta] + sorted(k for k in meta if k not in order)
+    for k in keys:
+        v = meta[k]
+        if k == "seconds" and isinstance(v, (int, float)):
+            v = f"{v:.1f}"
+        parts.append(f"- {k}: `{v}`" if k in ("command", "commit", "task_hash") else f"- {k}: {v}")
+    return "\n".join(parts) + "\n"
+
+
+def csv_text(table: dict) -> str:
+    """Table I as CSV: one row per object, then a "mean" row; raw fractions, empty cells where undefined."""
+    paper = table.get("paper", {})
+    header = ["object", "samples", "failures"]
+    for k in METRICS:
+        header += [k, f"{k}_lo", f"{k}_hi"]
+    header += ["avpp_distance_mm"] + [f"paper_{k}" for k in PAPER_KEYS]
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(header)
+
+    def num(v: Any) -> str:
+        return "" if v is None else repr(float(v))
+
+    for row, p in [(r, paper.get("objects", {}).get(r["object"], {})) for r in table["objects"]] + \
+                  [(table["mean"], paper.get("mean", {}))]:
+        cells = [row["object"], str(row["samples"]), str(row["failures"])]
+        for k in METRICS:
+            ci = row.get(f"{k}_ci") or [None, None]
+            cells += [num(row.get(k)), num(ci[0]), num(ci[1])]
+        cells += [num(row.get("avpp_distance_mm"))] + [num(p.get(k)) for k in PAPER_KEYS]
+        w.writerow(cells)
+    return buf.getvalue()
+
+
+def write_table(folder: Path, table: dict, *, title: str, meta: dict) -> dict[str, Path]:
+    """Write table1.json (table + meta), table1.csv and table1.md into `folder` (each atomically)."""
+    from graspbench.io import atomic_write_json, atomic_write_text
+
+    folder = Path(folder)
+    return {
+        "json": atomic_write_json(folder / "table1.json", {"title": title, "meta": meta, "table": table}),
+        "csv": atomic_write_text(folder / "table1.csv", csv_text(table)),
+        "md": atomic_write_text(folder / "table1.md", markdown(table, title=title, meta=meta)),
+    }
+
+
+def read_table(path: Path) -> dict:
+    """A table1.json as written by `write_table`: {"title", "meta", "table"}."""
+    import json
+
+    doc = json.loads(Path(path).read_text())
+    if not isinstance(doc, dict) or not isinstance(doc.get("table"), dict) or "mean" not in doc["table"]:
+        raise ValueError(f"{path}: not a table1.json (no table.mean)")
+    return doc
+
+
+# ---------------------------------------------------------------------- pictures
+def pick_examples(records: list[dict], per_object: int = 1, max_panels: int = 19) -> list[dict]:
+    """Records worth showing, per object in first-appearance order: a valid grasp AVPP moved if there is
+    one (it shows both poses), else a valid one, else an ok one, else any; lowest sample index first, so
+    the choice is deterministic and not cherry-picked by score."""
+    groups: dict[str, list[dict]] = {}
+    for r in records:
+        groups.setdefault(str(r["object"]), []).append(r)
+
+    def rank(r: dict) -> tuple[int, int]:
+        ok = r.get("status", "ok") == "ok"
+        valid = ok and bool(r.get("valid"))
+        cat = 0 if valid and r.get("avpp_needed") else 1 if valid else 2 if ok else 3
+        return cat, int(r.get("sample_index", 0))
+
+    picks: list[dict] = []
+    for recs in groups.values():
+        picks += sorted(recs, key=rank)[:per_object]
+    return picks[:max_panels]
+
+
+def _panel_title(r: dict) -> str:
+    head = f"{r['object']} #{int(r.get('sample_index', 0))}"
+    if r.get("status", "ok") != "ok":
+        return f"{head}: failed\n{str(r.get('reason', ''))[:40]}"
+    if not r.get("valid"):
+        return f"{head}: invalid\n{str(r.get('reason', ''))[:40]}"
+    avpp = f", AVPP {1000 * _finite(r.get('avpp_distance')):.0f} mm" if r.get("avpp_needed") else ""
+    return (f"{head}: valid{avpp}\nFC rate {100 * _finite(r.get('robustness')):.0f}%, "
+            f"quality {_finite(r.get('quality')):.2f}")
+
+
+def _draw_grasp(ax, camera, T, axis, *, length: float, colour: str, dashed: bool) -> None:
+    """The GCP (dot) and the approach arrow from `length` behind it, projected into the image."""
+    T = np.asarray(T, dtype=np.float64)
+    if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+        return
+    p0 = T[:3, 3]
+    a = T[:3, :3] @ axis
+    back = p0 - length * a
+    if p0[2] <= 1e-6 or back[2] <= 1e-6:
+        return  # behind the camera: nothing sensible to draw
+    uv0, uvb = camera.project(np.stack([p0, back]))
+    alpha = 0.6 if dashed else 1.0
+    ax.annotate("", xy=uv0, xytext=uvb, arrowprops=dict(arrowstyle="-|>", color=colour, lw=1.8, alpha=alpha,
+                                                         linestyle="--" if dashed else "-"))
+    ax.plot(*uv0, "o", color="orange" if not dashed else "none", markersize=6 if not dashed else 7,
+            markeredgecolor="black" if not dashed else "orange", alpha=alpha)
+
+
+def draw_examples(records: list[dict], out: Path, *, camera, depth_of: Callable[[dict], np.ndarray],
+                  hand_axis=(0.0, 0.0, 1.0), per_object: int = 1, max_panels: int = 19,
+                  scene_image_of: Callable[[dict], np.ndarray] | None = None,
+                  axis_length: float = 0.06) -> Path:
+    """A PNG grid (up to 5 columns) of example grasps: per picked record the depth image (grey, near =
+    light, background black, as `dataset.draw_sample`) with the method's prediction (dashed, hollow dot)
+    and the executed grasp after AVPP (solid arrow, orange dot); with `scene_image_of`, a row below each
+    with that picture (the hand on the object). A panel whose picture fails says so instead."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from graspbench.viz import save_figure
+
+    picks = pick_examples(records, per_object, max_panels)
+    axis = np.asarray(hand_axis, dtype=np.float64)
+    n = max(len(picks), 1)
+    ncols = min(5, n)
+    grid_rows = math.ceil(n / ncols)
+    per = 2 if scene_image_of is not None else 1
+    fig, axes = plt.subplots(grid_rows * per, ncols, figsize=(max(3.2 * ncols, 5.0), 3.5 * grid_rows * per),
+                             squeeze=False)
+    for ax in axes.ravel():
+        ax.axis("off")
+    cmap = matplotlib.colormaps["gray_r"].copy()
+    cmap.set_bad("black")
+    for i, r in enumerate(picks):
+        row, col = divmod(i, ncols)
+        ax = axes[row * per, col]
+        ax.set_title(_panel_title(r), fontsize=8)
+        try:
+            depth = np.asarray(depth_of(r), dtype=np.float64)
+        except Exception as exc:  # a picture is never worth losing the report
+            warnings.warn(f"draw_examples: no depth image for {r.get('object')} #{r.get('sample_index')}: {exc}")
+            ax.text(0.5, 0.5, "no depth image", ha="center", va="center", transform=ax.transAxes)
+            continue
+        fg = depth > 0
+        lo, hi = (float(depth[fg].min()), float(depth[fg].max())) if fg.any() else (0.0, 1.0)
+        ax.imshow(np.ma.masked_where(~fg, depth), cmap=cmap, vmin=lo - 0.02, vmax=hi + 0.01,
+                  extent=(0, camera.width, camera.height, 0), interpolation="nearest")
+        ax.set_xlim(0, camera.width)
+        ax.set_ylim(camera.height, 0)
+        # The executed grasp first, so the prediction's dashed arrow stays visible where AVPP moved it along itself.
+        if r.get("T_cam_gcp") is not None:
+            _draw_grasp(ax, camera, r["T_cam_gcp"], axis, length=axis_length, colour="deepskyblue", dashed=False)
+        if r.get("T_cam_pred") is not None:
+            _draw_grasp(ax, camera, r["T_cam_pred"], axis, length=axis_length, colour="violet", dashed=True)
+        if scene_image_of is not None:
+            sax = axes[row * per + 1, col]
+            if r.get("T_cam_gcp") is None:  # the method failed: there is no grasp to show
+                sax.text(0.5, 0.5, "no grasp (method failed)", ha="center", va="center", transform=sax.transAxes)
+                continue
+            try:
+                sax.imshow(scene_image_of(r))
+            except Exception as exc:
+                warnings.warn(f"draw_examples: no scene picture for {r.get('object')} #{r.get('sample_index')}: {exc}")
+                sax.text(0.5, 0.5, "no scene picture", ha="center", va="center", transform=sax.transAxes)
+    if not picks:
+        axes[0, 0].text(0.5, 0.5, "no records", ha="center", va="center", transform=axes[0, 0].transAxes)
+    fig.text(0.5, 0.005, "dashed violet, hollow dot: the method's grasp (before AVPP)\nblue arrow, orange dot: the "
+             f"executed grasp after AVPP (arrow: approach, {100 * axis_length:.0f} cm)", ha="center", va="bottom",
+             fontsize=7)
+    fig.tight_layout(rect=(0, 0.035 if grid_rows * per > 1 else 0.07, 1, 1))
+    return save_figure(fig, out)
+
+
+def render_grasp_on_object(hand_name: str, object_name: str, T_obj_gcp, q=None, *, size: int = 320,
+                           hand_axis=None) -> np.ndarray:
+    """`(size, size, 3) uint8`: the hand at `T_obj_gcp` (object frame) with joints `q` (None: open) on
+    the object, seen from the side of its approach — the view of `grasp_db.render_grasp`."""
+    from graspbench.hands import load_hand
+    from graspbench.objects import load_object
+    from graspbench.sim.scene import HandScene
+    from graspbench.viz import snapshot
+
+    hand = load_hand(hand_name)
+    asset = load_object(object_name)
+    T = np.asarray(T_obj_gcp, dtype=np.float64)
+    scene = HandScene(hand, asset.mjcf_model(), visual=True)
+    scene.set_gcp_pose(T)
+    scene.set_joints(np.zeros(len(hand.joints)) if q is None else np.asarray(q, dtype=np.float64))
+    scene.forward()
+    a = T[:3, :3] @ np.asarray(hand.approach_axis if hand_axis is None else hand_axis, dtype=np.float64)
+    side = np.cross(a, [0.0, 0.0, 1.0])
+    if np.linalg.norm(side) < 1e-3:
+        side = np.array([1.0, 0.0, 0.0])
+    lo, hi = asset.bounds
+    lookat = 0.6 * (lo + hi) / 2 + 0.4 * T[:3, 3]
+    distance = 2.4 * (float(np.linalg.norm(hi - lo)) / 2 + 0.1)
+    return snapshot(scene.model, scene.data, lookat=lookat, distance=distance,
+                    azimuth=float(np.degrees(np.arctan2(side[1], side[0]))), elevation=-25.0,
+                    width=size, height=size, show_groups=(1, 2))
+
+
+def scene_image_from_record(hand_name: str, q_of: Callable[[dict], Any] | None = None,
+                            size: int = 320) -> Callable[[dict], np.ndarray]:
+    """A `scene_image_of` for `draw_examples`: the executed grasp (T_cam_obj⁻¹ · T_cam_gcp) on the
+    record's object, joints from `q_of(record)` (default: the record's "q" if any, else open)."""
+
+    def image(r: dict) -> np.ndarray:
+        T_cam_obj = np.asarray(r["T_cam_obj"], dtype=np.float64)
+        T_obj_gcp = np.linalg.inv(T_cam_obj) @ np.asarray(r["T_cam_gcp"], dtype=np.float64)
+        q = q_of(r) if q_of is not None else r.get("q")
+        return render_grasp_on_object(hand_name, str(r["object"]), T_obj_gcp, q, size=size)
+
+    return image

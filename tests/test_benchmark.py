@@ -1,0 +1,380 @@
+"""The Table I evaluation protocol (graspbench.benchmark): failures, invalid grasps, resumption, the
+results lock, baselines and the method registry. Real rendering, MuJoCo and planning, no mocks.
+
+Everything runs on a private asset folder with one procedural object (a 60 mm ball) and a private
+task (`tiny`: 200×200 camera as Table I, 8 planned grasps, a few samples and perturbations), with
+data and results in temporary folders.
+"""
+
+import json
+import re
+import textwrap
+
+import numpy as np
+import pytest
+from conftest import make_private_assets
+
+from graspbench.benchmark import EvaluationError, evaluate, results_folder, work_dir
+from graspbench.dataset import ObjectGeometry
+from graspbench.io import folder_lock
+from graspbench.methods import GraspMethod, GroundTruthMethod, load_method, method_slug
+from graspbench.methods.baselines import RandomMethod
+from graspbench.methods.registry import MethodError
+from graspbench.tasks import load_task, planner_config
+from graspbench.transforms import make_pose
+
+OBJECTS = {"ball": ("sphere", "radius = 0.03")}
+
+TASK = """name = "tiny"
+hand = "armar3_right"
+[objects]
+train = ["ball"]
+eval = ["ball"]
+[camera]
+width = 200
+height = 200
+fovy_deg = 55.0
+[planner]
+seed = 0
+grasps = 8
+[evaluation]
+samples_per_object = 2
+perturbations = 5
+chunk_size = 1
+bootstrap = 50
+"""
+
+
+@pytest.fixture(scope="module", autouse=True)
+def env(tmp_path_factory):
+    """Private assets, task, cache, data (with the ball's grasp database) and results for the module."""
+    from graspbench.planner import plan_objects
+
+    root = tmp_path_factory.mktemp("assets")
+    make_private_assets(root, OBJECTS)
+    tasks = tmp_path_factory.mktemp("tasks")
+    (tasks / "tiny.toml").write_text(TASK)
+    data = tmp_path_factory.mktemp("data")
+    mp = pytest.MonkeyPatch()
+    mp.setenv("GRASPBENCH_ASSETS", str(root))
+    mp.setenv("GRASPBENCH_TASKS", str(tasks))
+    mp.setenv("GRASPBENCH_CACHE", str(tmp_path_factory.mktemp("cache")))
+    mp.setenv("GRASPBENCH_DATA", str(data))
+    mp.setenv("GRASPBENCH_RESULTS", str(tmp_path_factory.mktemp("results")))
+    task = load_task("tiny")
+    plan_objects(["ball"], hand=task.config["hand"], config=planner_config(task.config["planner"]),
+                 seed=task.config["planner"]["seed"], workers=1)
+    yield {"data": data, "tasks": tasks}
+    mp.undo()
+
+
+@pytest.fixture
+def task():
+    return load_task("tiny")
+
+
+@pytest.fixture
+def fresh(tmp_path, monkeypatch):
+    """Empty data and results folders for one test (no grasp databases)."""
+    monkeypatch.setenv("GRASPBENCH_DATA", str(tmp_path / "data"))
+    monkeypatch.setenv("GRASPBENCH_RESULTS", str(tmp_path / "results"))
+    return tmp_path
+
+
+def _report_available() -> bool:
+    try:
+        from graspbench import report
+
+        return hasattr(report, "aggregate") and hasattr(report, "write_table")
+    except Exception:
+        return False
+
+
+def records(task, spec) -> list[dict]:
+    """Every record in the chunk files of a run, in (object, sample) order."""
+    folder = work_dir(task.name, method_slug(spec)) / "chunks"
+    out = [r for f in sorted(folder.glob("*.json")) for r in json.loads(f.read_text())["records"]]
+    return sorted(out, key=lambda r: (r["object"], r["sample_index"]))
+
+
+def _check_ranges(recs):
+    for r in recs:
+        assert 0.0 <= r["robustness"] <= 1.0
+        assert r["quality"] >= 0.0 and r["epsilon"] >= 0.0
+        assert r["perturbation_collisions"] >= 0
+        if r["valid"]:
+            assert r["status"] == "ok"
+            assert isinstance(r["contacts"], int) and r["contacts"] >= 0
+        else:
+            assert r["force_closure"] is False and r["robustness"] == 0.0 and r["quality"] == 0.0
+
+
+# ---------------------------------------------------------------------- methods used here
+class Raising(GraspMethod):
+    name = "raising"
+
+    def predict(self, depth, camera=None):
+        raise RuntimeError("boom from the method")
+
+
+class ReturnsNaN(GraspMethod):
+    name = "nan"
+
+    def predict(self, depth, camera=None):
+        return np.full((4, 4), np.nan)
+
+
+class ReturnsScaled(GraspMethod):
+    name = "scaled"
+    z_compensation = False
+
+    def predict(self, depth, camera=None):
+        T = make_pose(np.eye(3), [0.0, 0.0, 0.4])
+        T[:3, :3] *= 2.0
+        return T
+
+
+def centre_in_camera(object_name, T_cam_obj) -> np.ndarray:
+    return (np.asarray(T_cam_obj) @ np.r_[ObjectGeometry.load(object_name).centre, 1.0])[:3]
+
+
+class InsideObject(GroundTruthMethod):
+    """The GCP at the object's centre, approaching along the optical axis: the palm is inside the ball,
+    between the GCP and the camera (so the visible surface's depth pixels are in the palm's way)."""
+
+    name = "inside"
+
+    def predict_with_truth(self, depth, camera, object_name, T_cam_obj):
+        return make_pose(np.eye(3), centre_in_camera(object_name, T_cam_obj))
+
+
+# ---------------------------------------------------------------------- failures
+@pytest.mark.parametrize("method, why", [
+    (Raising(), "the method raised RuntimeError: boom from the method"),
+    (ReturnsNaN(), "NaN or infinite"),
+    (ReturnsScaled(), "not a rotation matrix"),
+])
+def test_a_failing_method_is_recorded_per_sample_and_the_run_completes(task, fresh, method, why):
+    write = _report_available()
+    res = evaluate(task, method.name, workers=1, method=method, write_results=write)
+    recs = records(task, method.name)
+    assert len(recs) == 2 and [r["sample_index"] for r in recs] == [0, 1]
+    for r in recs:
+        assert r["status"] == "failed"
+        assert why in r["reason"]
+        assert r["valid"] is False and r["force_closure"] is False and r["robustness"] == 0.0
+        assert r["T_cam_gcp"] is None
+        assert r["object_pixels"] > 0  # the view was rendered even though the method failed
+    assert res.new_samples == 2
+    if write:
+        rows = res.table["objects"]
+        assert [row["object"] for row in rows] == ["ball"]
+        assert rows[0]["failures"] == 2 and res.table["mean"]["failures"] == 2
+        for row in (*rows, res.table["mean"]):
+            assert row["force_closure"] == 0.0 and row["nominal_force_closure"] == 0.0 and row["valid"] == 0.0
+        assert (res.folder / "samples.csv").is_file()
+        assert why.split(":")[0] in (res.folder / "samples.csv").read_text()
+
+
+def test_a_hand_inside_the_object_without_avpp_is_invalid_everywhere(task, fresh):
+    t = task.with_overrides(evaluation={"samples_per_object": 3}, execution={"avpp": False})
+    res = evaluate(t, "inside", workers=1, method=InsideObject(), write_results=_report_available())
+    recs = records(t, "inside")
+    assert len(recs) == 3
+    for r in recs:
+        assert r["status"] == "ok"
+        assert r["valid"] is False and r["robustness"] == 0.0 and r["force_closure"] is False
+        assert r["avpp_needed"] is False and r["avpp_distance"] == 0.0  # AVPP was off
+        assert "collides with the object" in r["reason"] and r["colliding_links"]
+        # the grasp executed is the method's: the object's centre
+        np.testing.assert_allclose(np.asarray(r["T_cam_gcp"])[:3, 3], centre_in_camera("ball", r["T_cam_obj"]),
+                                   atol=1e-9)
+        assert r["T_cam_gcp"] == r["T_cam_pred"]
+    _check_ranges(recs)
+    if res.table:
+        assert res.table["mean"]["valid"] == 0.0 and res.table["mean"]["force_closure"] == 0.0
+
+
+def test_avpp_moves_the_same_grasps_out_of_the_object(task, fresh):
+    t = task.with_overrides(evaluation={"samples_per_object": 2, "perturbations": 0})
+    evaluate(t, "inside", workers=1, method=InsideObject(), write_results=False)
+    recs = records(t, "inside")
+    assert len(recs) == 2
+    for r in recs:
+        assert r["status"] == "ok" and r["avpp_needed"] is True and r["avpp_freed"] is True
+        assert r["avpp_distance"] > 0.0
+        moved = np.asarray(r["T_cam_gcp"])[:3, 3] - np.asarray(r["T_cam_pred"])[:3, 3]
+        np.testing.assert_allclose(moved, [0.0, 0.0, -r["avpp_distance"]], atol=1e-9)  # back along −approach
+        # perturbations = 0: the robustness is the nominal grasp's force closure
+        assert r["robustness"] == float(r["force_closure"])
+    _check_ranges(recs)
+
+
+# ---------------------------------------------------------------------- scores, resumption
+def test_baseline_records_are_in_range(task, fresh):
+    t = task.with_overrides(evaluation={"samples_per_object": 3})
+    res = evaluate(t, "centroid", workers=1, write_results=_report_available())
+    recs = records(t, "centroid")
+    assert len(recs) == 3 and all(r["status"] == "ok" for r in recs)
+    assert any(r["valid"] for r in recs)
+    _check_ranges(recs)
+    for r in recs:
+        assert r["z_shift"] == 0.0  # the centroid reads the camera: no Z-compensation
+    if res.table:
+        for row in (*res.table["objects"], res.table["mean"]):
+            for k in ("valid", "force_closure", "avpp", "nominal_force_closure"):
+                assert 0.0 <= row[k] <= 1.0
+                lo, hi = row[f"{k}_ci"]
+                assert 0.0 <= lo <= row[k] <= hi <= 1.0
+        assert res.table["objects"][0]["valid"] == pytest.approx(np.mean([r["valid"] for r in recs]))
+        assert res.table["objects"][0]["force_closure"] == pytest.approx(np.mean([r["robustness"] for r in recs]))
+
+
+KEYS = ("object", "sample_index", "status", "reason", "valid", "force_closure", "robustness", "quality",
+        "epsilon", "contacts", "avpp_needed", "avpp_distance", "T_cam_obj", "T_cam_pred", "T_cam_gcp")
+
+
+def test_an_interrupted_run_resumes_to_the_same_records(task, tmp_path, monkeypatch):
+    t = task.with_overrides(evaluation={"samples_per_object": 3})
+    monkeypatch.setenv("GRASPBENCH_DATA", str(tmp_path / "a" / "data"))
+    monkeypatch.setenv("GRASPBENCH_RESULTS", str(tmp_path / "a" / "results"))
+    part = evaluate(t, "random", workers=1, max_chunks=1, write_results=False)
+    assert part.new_samples == 1 and part.table == {}
+    assert len(list((work_dir("tiny", "random") / "chunks").glob("*.json"))) == 1
+    rest = evaluate(t, "random", workers=1, write_results=False)
+    assert rest.kept_samples == 1 and rest.new_samples == 2
+    resumed = records(t, "random")
+    again = evaluate(t, "random", workers=1, write_results=False)  # nothing left to do
+    assert again.new_samples == 0 and again.kept_samples == 3
+
+    monkeypatch.setenv("GRASPBENCH_DATA", str(tmp_path / "b" / "data"))
+    monkeypatch.setenv("GRASPBENCH_RESULTS", str(tmp_path / "b" / "results"))
+    whole = evaluate(t, "random", workers=1, write_results=False)
+    assert whole.new_samples == 3
+    straight = records(t, "random")
+    assert len(resumed) == len(straight) == 3
+    assert [{k: r[k] for k in KEYS} for r in resumed] == [{k: r[k] for k in KEYS} for r in straight]
+    # the three samples are different views
+    assert len({json.dumps(r["T_cam_obj"]) for r in straight}) == 3
+
+
+def test_a_chunk_of_another_configuration_is_recomputed(task, fresh):
+    t = task.with_overrides(evaluation={"samples_per_object": 1, "perturbations": 0})
+    evaluate(t, "centroid", workers=1, write_results=False)
+    first = records(t, "centroid")[0]
+    t2 = task.with_overrides(evaluation={"samples_per_object": 1, "perturbations": 3})
+    res = evaluate(t2, "centroid", workers=1, write_results=False)
+    assert res.new_samples == 1 and res.kept_samples == 0
+    second = records(t2, "centroid")[0]
+    assert second["T_cam_obj"] == first["T_cam_obj"]  # the view depends on (seed, object, k) only
+
+
+def test_a_locked_results_folder_is_an_error_naming_it(task, fresh):
+    folder = results_folder("tiny", "centroid")
+    with folder_lock(folder):
+        with pytest.raises(EvaluationError, match=re.escape(str(folder))):
+            evaluate(task, "centroid", workers=1, write_results=False)
+    assert not (work_dir("tiny", "centroid") / "chunks").exists()  # nothing was evaluated
+    # free again: the run goes through
+    res = evaluate(task.with_overrides(evaluation={"samples_per_object": 1}), "centroid", workers=1,
+                   write_results=False)
+    assert res.new_samples == 1
+
+
+# ---------------------------------------------------------------------- baselines
+def test_the_oracle_beats_a_random_orientation(task):
+    t = task.with_overrides(evaluation={"samples_per_object": 6})
+    evaluate(t, "oracle", workers=1, write_results=False)
+    evaluate(t, "random", workers=1, write_results=False)
+    oracle, rnd = records(t, "oracle"), records(t, "random")
+    assert len(oracle) == len(rnd) == 6
+    assert [r["T_cam_obj"] for r in oracle] == [r["T_cam_obj"] for r in rnd]  # the same views
+    _check_ranges(oracle + rnd)
+    mo = np.mean([r["robustness"] for r in oracle])
+    mr = np.mean([r["robustness"] for r in rnd])
+    assert mo > mr, (mo, mr)
+    assert mo >= 0.5
+    assert sum(r["valid"] for r in oracle) > sum(r["valid"] for r in rnd)
+
+
+def test_the_oracle_without_a_grasp_database_fails_each_sample_with_the_command(task, fresh):
+    evaluate(task, "oracle", workers=1, write_results=False)
+    recs = records(task, "oracle")
+    assert len(recs) == 2
+    for r in recs:
+        assert r["status"] == "failed"
+        assert "no grasp database" in r["reason"] and "graspbench plan" in r["reason"]
+
+
+def test_random_method_is_deterministic_per_image():
+    depth = np.zeros((50, 50), np.float32)
+    depth[20:30, 20:30] = 0.4
+    from graspbench.render import PinholeCamera
+
+    cam = PinholeCamera(50, 50, 1.0)
+    a, b = RandomMethod(seed=0).predict(depth, cam), RandomMethod(seed=0).predict(depth, cam)
+    assert (a == b).all()
+    assert not np.allclose(a[:3, :3], RandomMethod(seed=1).predict(depth, cam)[:3, :3])
+
+
+# ---------------------------------------------------------------------- the registry
+def test_unknown_methods_are_clear_errors(task):
+    with pytest.raises(MethodError, match=r"unknown method 'nonexistent'.*dcnn, oracle, centroid, random"):
+        load_method("nonexistent", task)
+    with pytest.raises(MethodError, match=r"cannot import module 'nomodule_graspbench_test'"):
+        load_method("nomodule_graspbench_test:X", task)
+    with pytest.raises(MethodError, match=r"module 'json' has no 'NoSuchClass'"):
+        load_method("json:NoSuchClass", task)
+    with pytest.raises(MethodError, match=r"is not a graspbench.methods.GraspMethod"):
+        load_method("json:JSONDecoder", task)
+
+
+def test_builtin_methods_load(task):
+    assert load_method("centroid", task).name == "centroid"
+    assert load_method("random", task).seed == 0
+    oracle = load_method("oracle", task)
+    assert oracle.hand == "armar3_right" and oracle.theta == task.config["dataset"]["theta"]
+    assert method_slug("oracle") == "oracle"
+
+
+def test_a_user_method_from_package_module_class(task, fresh, tmp_path, monkeypatch):
+    pkg = tmp_path / "user_methods_pkg"
+    pkg.mkdir()
+    (pkg / "__init__.py").write_text("")
+    (pkg / "mine.py").write_text(textwrap.dedent("""
+        import numpy as np
+        from graspbench.methods import CentroidMethod, GraspMethod
+
+        class WithTask(CentroidMethod):
+            def __init__(self, task):
+                self.task = task
+
+        class Plain(GraspMethod):
+            z_compensation = False
+
+            def predict(self, depth, camera=None):
+                return CentroidMethod().predict(depth, camera)
+
+        class Broken(GraspMethod):
+            def __init__(self):
+                raise ValueError("no weights here")
+
+            def predict(self, depth, camera=None):
+                pass
+    """))
+    monkeypatch.syspath_prepend(str(tmp_path))
+    m = load_method("user_methods_pkg.mine:WithTask", task)
+    assert isinstance(m, GraspMethod) and m.task is task
+    plain = load_method("user_methods_pkg.mine:Plain", task)
+    assert plain.name == "Plain"  # the class name when the class sets none
+    with pytest.raises(MethodError, match="constructing Broken failed: no weights here"):
+        load_method("user_methods_pkg.mine:Broken", task)
+    spec = "user_methods_pkg.mine:Plain"
+    assert method_slug(spec) == "user_methods_pkg.mine-Plain"
+    # evaluated through the registry, the same numbers as the built-in it wraps
+    t = task.with_overrides(evaluation={"samples_per_object": 1})
+    evaluate(t, spec, workers=1, write_results=False)
+    evaluate(t, "centroid", workers=1, write_results=False)
+    mine, builtin = records(t, spec), records(t, "centroid")
+    assert len(mine) == 1 and mine[0]["status"] == "ok"
+    assert [{k: r[k] for k in KEYS} for r in mine] == [{k: r[k] for k in KEYS} for r in builtin]

@@ -1,0 +1,215 @@
+"""Table I from records: exact means, bootstrap CIs, the written md/csv/json, the leaderboard, pictures."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import warnings
+
+import numpy as np
+import pytest
+
+from graspbench import leaderboard
+from graspbench.report import COLUMNS, PAPER_MEAN, PAPER_TABLE1, aggregate, draw_examples, pick_examples, write_table
+
+
+def _pose(z: float = 0.42, x: float = 0.0) -> list:
+    T = np.eye(4)
+    T[:3, 3] = [x, 0.0, z]
+    return T.tolist()
+
+
+def rec(obj: str, i: int, *, valid=True, robustness=0.5, quality=0.2, avpp=False, dist=0.0, fc=True,
+        epsilon=0.05, status="ok") -> dict:
+    return {"object": obj, "sample_index": i, "status": status, "reason": "" if status == "ok" else "boom",
+            "valid": valid, "avpp_needed": avpp, "avpp_distance": dist, "avpp_freed": avpp, "z_shift": 0.0,
+            "force_closure": fc, "quality": quality, "epsilon": epsilon, "robustness": robustness, "contacts": 4,
+            "T_cam_obj": _pose(0.42), "T_cam_pred": _pose(0.40, 0.01), "T_cam_gcp": _pose(0.38, 0.01), "seconds": 0.1}
+
+
+def four_bleach() -> list[dict]:
+    return [
+        rec("bleach", 0, robustness=1.0, quality=0.4, avpp=True, dist=0.010, epsilon=0.1),
+        rec("bleach", 1, robustness=0.5, quality=0.2, avpp=True, dist=0.030, epsilon=0.05),
+        rec("bleach", 2, valid=False, robustness=0.9, quality=0.3, fc=True),  # invalid: scores forced to 0
+        rec("bleach", 3, status="failed", valid=False, robustness=0.0, quality=0.0, fc=False, epsilon=0.0),
+    ]
+
+
+def test_paper_table_copied():
+    assert len(PAPER_TABLE1) == 19
+    assert PAPER_TABLE1["bleach"] == {"valid": 0.96, "force_closure": 0.84, "quality": 0.32, "avpp": 0.18}
+    assert PAPER_TABLE1["cheerios"] == {"valid": 0.66, "force_closure": 0.12, "quality": 0.04, "avpp": 0.89}
+    assert PAPER_TABLE1["hammer7"]["avpp"] == pytest.approx(0.78)
+    fc = [v["force_closure"] for v in PAPER_TABLE1.values()]
+    assert PAPER_MEAN["force_closure"] == pytest.approx(sum(fc) / 19)
+    assert PAPER_MEAN["valid"] == pytest.approx(16.87 / 19)  # the paper's valid column sums to 1687%
+    assert PAPER_MEAN["force_closure"] == pytest.approx(10.49 / 19)
+    assert [c.key for c in COLUMNS][:4] == ["valid", "force_closure", "quality", "avpp"]
+
+
+def test_aggregate_exact_means():
+    t = aggregate(four_bleach(), n_boot=200)
+    (row,) = t["objects"]
+    assert row["object"] == "bleach" and row["samples"] == 4 and row["failures"] == 1
+    assert row["valid"] == pytest.approx(0.5)
+    assert row["force_closure"] == pytest.approx((1.0 + 0.5) / 4)  # invalid and failed count 0
+    assert row["quality"] == pytest.approx(0.6 / 4)
+    assert row["avpp"] == pytest.approx(0.5)
+    assert row["nominal_force_closure"] == pytest.approx(0.5)
+    assert row["epsilon"] == pytest.approx(0.15 / 4)
+    assert row["avpp_distance_mm"] == pytest.approx(20.0)
+    for k in ("valid", "force_closure", "quality", "avpp", "nominal_force_closure", "epsilon"):
+        lo, hi = row[f"{k}_ci"]
+        assert lo <= row[k] <= hi
+        assert isinstance(row[k], float) and isinstance(lo, float)
+    for k in ("valid", "force_closure", "avpp", "nominal_force_closure"):
+        assert 0.0 <= row[f"{k}_ci"][0] <= row[f"{k}_ci"][1] <= 1.0
+    assert t["mean"]["force_closure"] == pytest.approx(row["force_closure"])
+    assert t["paper"]["objects"] == {"bleach": PAPER_TABLE1["bleach"]}
+    json.dumps(t, allow_nan=False)  # plain JSON, no NaN
+
+
+def test_aggregate_mean_row_objects_order_and_determinism():
+    recs = [rec("apple", i, robustness=r) for i, r in enumerate([0.2, 0.4, 0.6, 0.8] * 3 + [0.1, 0.9])]
+    recs += [rec("cup", i, robustness=1.0, avpp=False) for i in range(3)]
+    t = aggregate(recs, seed=3, n_boot=300, objects=["cup", "apple", "salt"])
+    assert [r["object"] for r in t["objects"]] == ["cup", "apple", "salt"]
+    salt = t["objects"][2]
+    assert salt["samples"] == 0 and salt["valid"] is None
+    m = t["mean"]
+    assert m["samples"] == 17
+    assert m["force_closure"] == pytest.approx((1.0 + 0.5) / 2)  # objects weigh equally
+    assert m["force_closure_ci"][0] <= 0.75 <= m["force_closure_ci"][1]
+    assert m["avpp_distance_mm"] is None
+    assert t["objects"][0]["force_closure_ci"] == [1.0, 1.0]  # no spread, no interval
+    assert aggregate(recs, seed=3, n_boot=300, objects=["cup", "apple", "salt"]) == t
+    other = aggregate(recs, seed=4, n_boot=300, objects=["cup", "apple", "salt"])
+    assert other["objects"][1]["force_closure_ci"] != t["objects"][1]["force_closure_ci"]
+    # an object's CI does not depend on the other objects in the table
+    alone = aggregate([r for r in recs if r["object"] == "apple"], seed=3, n_boot=300)
+    assert alone["objects"][0]["force_closure_ci"] == t["objects"][1]["force_closure_ci"]
+    assert t["paper"]["mean"]["valid"] == pytest.approx((1.00 + 1.00 + 0.94) / 3)
+
+
+def test_all_invalid_scores_zero():
+    recs = [rec("salt", i, valid=False, robustness=0.9, quality=0.3, epsilon=0.2) for i in range(5)]
+    row = aggregate(recs, n_boot=50)["objects"][0]
+    assert row["valid"] == 0.0 and row["force_closure"] == 0.0 and row["quality"] == 0.0
+    assert row["epsilon"] == 0.0 and row["nominal_force_closure"] == 0.0
+    assert row["force_closure_ci"] == [0.0, 0.0]
+
+
+def test_write_table(tmp_path):
+    t = aggregate(four_bleach() + [rec("mystery", 0)], n_boot=100)
+    meta = {"task": "table1-quick", "method": "oracle", "samples_per_object": 4, "perturbations": 300,
+            "seed": 0, "commit": "abc123", "command": "python -m graspbench run", "seconds": 12.5, "date": "2024-01-01"}
+    paths = write_table(tmp_path, t, title="Table I (test)", meta=meta)
+    assert set(paths) == {"json", "csv", "md"}
+    doc = json.loads(paths["json"].read_text())
+    assert doc["meta"]["method"] == "oracle" and doc["table"]["objects"][0]["object"] == "bleach"
+    rows = list(csv.DictReader(paths["csv"].open()))
+    assert [r["object"] for r in rows] == ["bleach", "mystery", "mean"]
+    assert float(rows[0]["force_closure"]) == pytest.approx(0.375)
+    assert float(rows[0]["paper_valid"]) == pytest.approx(0.96)
+    assert rows[1]["paper_valid"] == ""
+    assert float(rows[2]["valid"]) == pytest.approx((0.5 + 1.0) / 2)
+    assert "force_closure_lo" in rows[0] and "avpp_hi" in rows[0]
+    md = paths["md"].read_text()
+    assert md.startswith("# Table I (test)")
+    assert "| bleach | 50% (96%) | 38% (84%) | 0.15 (0.32) | 50% (18%) |" in md
+    assert "| mystery | 100% (–) |" in md
+    assert "**mean**" in md and "20.0 mm" in md
+    assert "300 slightly displaced copies" in md
+    assert "- task: table1-quick" in md and "`abc123`" in md
+    assert "95% confidence intervals" in md
+
+
+def _write_result(root, task, method, fc, **meta_extra):
+    t = aggregate([rec("apple", i, robustness=fc) for i in range(3)], n_boot=20)
+    meta = {"task": task, "method": method, "samples_per_object": 3, "perturbations": 50, "commit": "c0ffee",
+            "date": "2024-05-01", **meta_extra}
+    write_table(root / task / method, t, title="t", meta=meta)
+
+
+def test_leaderboard_rebuild(tmp_path):
+    _write_result(tmp_path, "table1-quick", "random", 0.1)
+    _write_result(tmp_path, "table1-quick", "dcnn", 0.6)
+    _write_result(tmp_path, "other", "dcnn", 0.3)
+    (tmp_path / "table1-quick" / "broken").mkdir()
+    (tmp_path / "table1-quick" / "broken" / "table1.json").write_text("{not json")
+    (tmp_path / "benchmarks" / "x").mkdir(parents=True)
+    (tmp_path / "benchmarks" / "x" / "table1.json").write_text("{}")
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        md, csv_path = leaderboard.rebuild(tmp_path)
+    msgs = [str(w.message) for w in caught]
+    assert any("broken/table1.json" in m for m in msgs)
+    assert not any("benchmarks" in m for m in msgs)
+    rows = list(csv.DictReader(csv_path.open()))
+    assert [(r["task"], r["method"]) for r in rows] == [
+        ("other", "dcnn"), ("table1-quick", "dcnn"), ("table1-quick", "paper (Schmidt et al. 2018)"),
+        ("table1-quick", "random")]  # paper mean FC 55.2%: between the two
+    assert float(rows[1]["avg force closure"]) == pytest.approx(0.6)
+    assert rows[1]["samples/object"] == "3" and rows[1]["commit"] == "c0ffee"
+    text = md.read_text()
+    assert "python -m graspbench leaderboard" in text
+    assert f"{100 * PAPER_MEAN['force_closure']:.1f}%" in text
+    first = text
+    with pytest.warns(UserWarning, match="broken"):
+        leaderboard.rebuild(tmp_path)
+    assert md.read_text() == first  # deterministic
+
+
+def test_cli_leaderboard(tmp_path, capsys):
+    from graspbench.cli import main
+
+    _write_result(tmp_path, "table1", "oracle", 0.9)
+    assert main(["leaderboard", "--results", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "| table1 | oracle |" in out and "paper (Schmidt et al. 2018)" in out
+
+
+def test_pick_examples_prefers_valid_with_avpp():
+    recs = [rec("cup", 0, valid=False), rec("cup", 1), rec("cup", 2, avpp=True, dist=0.01), rec("cup", 3, avpp=True),
+            rec("apple", 5, status="failed", valid=False)]
+    picks = pick_examples(recs)
+    assert [(r["object"], r["sample_index"]) for r in picks] == [("cup", 2), ("apple", 5)]
+
+
+def test_draw_examples_png(tmp_path):
+    from graspbench.render import PinholeCamera
+
+    cam = PinholeCamera(200, 200, math.radians(55))
+    depth = np.zeros((200, 200), np.float32)
+    depth[60:140, 70:130] = 0.42
+    recs = [rec("cup", 0, avpp=True, dist=0.02), rec("apple", 0, valid=False), rec("salt", 0, status="failed")]
+    recs[2]["T_cam_pred"] = (np.full((4, 4), np.nan)).tolist()  # failed method: nothing to draw, no crash
+    calls = []
+
+    def depth_of(r):
+        calls.append(r["object"])
+        return depth
+
+    def scene(r):
+        if r["object"] == "apple":
+            raise RuntimeError("no GL")
+        return np.zeros((32, 32, 3), np.uint8)
+
+    with warnings.catch_warnings(record=True):
+        warnings.simplefilter("always")
+        out = draw_examples(recs, tmp_path / "ex.png", camera=cam, depth_of=depth_of, scene_image_of=scene)
+    assert calls == ["cup", "apple", "salt"]
+    data = out.read_bytes()
+    assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 5000
+
+
+def test_scene_picture_of_a_record():
+    from graspbench.report import scene_image_from_record
+
+    r = rec("apple", 0)
+    r["T_cam_gcp"] = _pose(0.42 - 0.12)  # 12 cm in front of the object's origin, approaching it along +z
+    img = scene_image_from_record("armar3_right", size=64)(r)
+    assert img.shape == (64, 64, 3) and img.dtype == np.uint8
+    assert img.reshape(-1, 3).std(axis=0).max() > 5  # something was drawn, not a blank frame
