@@ -530,7 +530,7 @@ def _evaluate_locked(task, method_spec, method, cfg, key, fp, folder, work, work
     compute = sum(c.get("seconds", 0.0) for c in chunks.values())
     meta = {
         "task": task.name, "task_file": _rel(task.path), "task_hash": task.hash, "method": method_spec,
-        "method_description": method.describe(), "method_fingerprint": fp, "evaluation_key": key,
+        "method_description": _portable(method.describe()), "method_fingerprint": fp, "evaluation_key": key,
         "samples_per_object": cfg.samples_per_object, "perturbations": cfg.perturbations, "seed": cfg.seed,
         "protocol": cfg.protocol, "execution": task.config.get("execution") or {},
         "commit": git_commit(), "versions": versions(),
@@ -541,6 +541,11 @@ def _evaluate_locked(task, method_spec, method, cfg, key, fp, folder, work, work
     }
     files = write_results_folder(folder, records, objects, cfg, meta, task)
     return EvalResult(folder, files.pop("_table"), files, state["new"], kept, time.perf_counter() - t0, meta)
+
+
+def _portable(desc: dict[str, Any]) -> dict[str, Any]:
+    """A method description with paths inside the repository made relative to it."""
+    return {k: (_rel(v) if isinstance(v, str) and os.path.isabs(v) else v) for k, v in desc.items()}
 
 
 def _rel(p) -> str:
