@@ -25,15 +25,10 @@ from __future__ import annotations
 
 import hashlib
 import json
-import math
-import multiprocessing
 import os
 import platform
-import queue as queue_mod
 import subprocess
-import sys
 import time
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
@@ -624,33 +619,11 @@ def _examples(folder: Path, records: list[dict], task, cfg: EvaluationConfig) ->
 
 
 def _run_pool(jobs, workers: int, state, finished, emit) -> None:
-    from graspbench.render import backend_env, select_backend
+    from graspbench.parallel import run_pool
+    from graspbench.render import select_backend
 
-    backend = select_backend()
-    ctx = multiprocessing.get_context("spawn")
-    q = ctx.Queue()
-    env = {**backend_env(backend), "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
-    last = 0.0
-    with ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=ctx, initializer=_worker_init,
-                             initargs=(env, q)) as pool:
-        pending = {pool.submit(evaluate_chunk, job) for job in jobs}
-        try:
-            while pending:
-                done, pending = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
-                while True:
-                    try:
-                        n = q.get_nowait()
-                    except queue_mod.Empty:
-                        break
-                    state["done"] += n
-                    state["new"] += n
-                for fut in done:
-                    finished(fut.result())
-                now = time.perf_counter()
-                if now - last > 0.5:
-                    emit("sample")
-                    last = now
-        except BaseException:
-            for fut in pending:
-                fut.cancel()
-            raise
+    def counted(n: int) -> None:
+        state["done"] += n
+        state["new"] += n
+
+    run_pool(evaluate_chunk, jobs, workers, select_backend(), _worker_init, finished, counted, lambda: emit("sample"))

@@ -51,12 +51,9 @@ import hashlib
 import io
 import json
 import math
-import multiprocessing
 import os
-import queue as queue_mod
 import time
 import zipfile
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Iterator, NamedTuple
@@ -846,35 +843,13 @@ def _close_samplers() -> None:
 
 
 def _run_pool(jobs, workers: int, backend: str, state, finished, emit) -> None:
-    ctx = multiprocessing.get_context("spawn")
-    q = ctx.Queue()
-    from graspbench.render import backend_env
+    from graspbench.parallel import run_pool
 
-    env = {**backend_env(backend), "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
-    last_emit = 0.0
-    with ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=ctx, initializer=_worker_init,
-                             initargs=(env, q)) as pool:
-        pending = {pool.submit(generate_shard, job) for job in jobs}
-        try:
-            while pending:
-                done, pending = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
-                while True:
-                    try:
-                        n = q.get_nowait()
-                    except queue_mod.Empty:
-                        break
-                    state["done"] += n
-                    state["new"] += n
-                now = time.perf_counter()
-                for fut in done:
-                    finished(fut.result())
-                if now - last_emit > 0.5:
-                    emit("samples")
-                    last_emit = now
-        except BaseException:
-            for fut in pending:
-                fut.cancel()
-            raise
+    def counted(n: int) -> None:
+        state["done"] += n
+        state["new"] += n
+
+    run_pool(generate_shard, jobs, workers, backend, _worker_init, finished, counted, lambda: emit("samples"))
 
 
 # ---------------------------------------------------------------------- reading
@@ -1075,8 +1050,7 @@ def draw_sample(path: str | Path, index: int, out: str | Path, axis_length: floa
     p0 = T[:3, 3]
     img = np.ma.masked_where(depth <= 0, depth)
     lo, hi = (float(depth[depth > 0].min()), float(depth[depth > 0].max())) if (depth > 0).any() else (0.0, 1.0)
-    cmap = matplotlib.colormaps["gray_r"].copy()
-    cmap.set_bad("black")
+    cmap = matplotlib.colormaps["gray_r"].with_extremes(bad="black")
     fig, axes = plt.subplots(1, 2, figsize=(9.6, 5.4))
     for ax in axes:
         ax.imshow(img, cmap=cmap, vmin=lo - 0.02, vmax=hi + 0.01, extent=(0, cam.width, cam.height, 0),

@@ -423,8 +423,7 @@ def draw_examples(records: list[dict], out: Path, *, camera, depth_of: Callable[
                              squeeze=False)
     for ax in axes.ravel():
         ax.axis("off")
-    cmap = matplotlib.colormaps["gray_r"].copy()
-    cmap.set_bad("black")
+    cmap = matplotlib.colormaps["gray_r"].with_extremes(bad="black")
     for i, r in enumerate(picks):
         row, col = divmod(i, ncols)
         ax = axes[row * per, col]

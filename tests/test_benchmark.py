@@ -378,3 +378,40 @@ def test_a_user_method_from_package_module_class(task, fresh, tmp_path, monkeypa
     mine, builtin = records(t, spec), records(t, "centroid")
     assert len(mine) == 1 and mine[0]["status"] == "ok"
     assert [{k: r[k] for k in KEYS} for r in mine] == [{k: r[k] for k in KEYS} for r in builtin]
+
+
+def test_run_command_writes_every_result_file_and_a_leaderboard_row(task, fresh, capsys):
+    from graspbench.cli import main
+    from graspbench.paths import results_dir
+
+    assert main(["run", "--task", "tiny", "--method", "centroid", "--workers", "1"]) == 0
+    folder = results_folder("tiny", "centroid")
+    for name in ("table1.md", "table1.csv", "table1.json", "samples.csv", "examples.png", "provenance.json"):
+        assert (folder / name).is_file(), name
+    prov = json.loads((folder / "provenance.json").read_text())
+    assert prov["command"] == "python -m graspbench run --task tiny --method centroid"
+    assert prov["samples_per_object"] == 2 and prov["perturbations"] == 5 and prov["task"] == "tiny"
+    table = json.loads((folder / "table1.json").read_text())["table"]
+    samples = (folder / "samples.csv").read_text().splitlines()
+    assert len(samples) == 1 + 2 and samples[0].startswith("object,sample_index")
+    assert [row["object"] for row in table["objects"]] == ["ball"]
+    board = (results_dir() / "leaderboard.md").read_text()
+    assert re.search(r"\| tiny \| centroid \| 2 \| 5 \|", board), board
+    # a second run finds every chunk done and rewrites the same table
+    assert main(["run", "--task", "tiny", "--method", "centroid", "--workers", "1"]) == 0
+    assert json.loads((folder / "table1.json").read_text())["table"] == table
+    # while another process holds the results folder, run stops with an error naming it
+    with folder_lock(folder):
+        assert main(["run", "--task", "tiny", "--method", "centroid", "--workers", "1"]) == 2
+    assert str(folder) in capsys.readouterr().err
+
+
+def test_two_worker_processes_give_the_records_of_one(task, tmp_path, monkeypatch):
+    keys = ("object", "sample_index", "valid", "avpp_distance", "robustness", "quality", "T_cam_obj", "T_cam_gcp")
+    out = []
+    for workers in (1, 2):
+        monkeypatch.setenv("GRASPBENCH_DATA", str(tmp_path / f"data{workers}"))
+        monkeypatch.setenv("GRASPBENCH_RESULTS", str(tmp_path / f"results{workers}"))
+        evaluate(task, "centroid", workers=workers, write_results=False)
+        out.append([{k: r[k] for k in keys} for r in records(task, "centroid")])
+    assert len(out[0]) == 2 and out[0] == out[1]
