@@ -28,3 +28,13 @@ def make_private_assets(root, objects):
         (root / "objects" / name / "object.toml").write_text(
             PROCEDURAL_OBJECT_TOML.format(name=name, shape=shape, params=params))
     return root
+
+
+def private_environment(mp, factory, **folders):
+    """Point the package's folders at private ones for a test module: `mp` a pytest.MonkeyPatch,
+    `factory` the tmp_path_factory; keyword folders (assets, tasks, data, results) given as paths, and
+    a fresh cache always. Returns the folders set."""
+    out = {"cache": factory.mktemp("cache"), **folders}
+    for key, path in out.items():
+        mp.setenv(f"GRASPBENCH_{key.upper()}", str(path))
+    return out

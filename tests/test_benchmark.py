@@ -12,7 +12,7 @@ import textwrap
 
 import numpy as np
 import pytest
-from conftest import make_private_assets
+from conftest import make_private_assets, private_environment
 
 from graspbench.benchmark import EvaluationError, evaluate, results_folder, work_dir
 from graspbench.dataset import ObjectGeometry
@@ -56,11 +56,8 @@ def env(tmp_path_factory):
     (tasks / "tiny.toml").write_text(TASK)
     data = tmp_path_factory.mktemp("data")
     mp = pytest.MonkeyPatch()
-    mp.setenv("GRASPBENCH_ASSETS", str(root))
-    mp.setenv("GRASPBENCH_TASKS", str(tasks))
-    mp.setenv("GRASPBENCH_CACHE", str(tmp_path_factory.mktemp("cache")))
-    mp.setenv("GRASPBENCH_DATA", str(data))
-    mp.setenv("GRASPBENCH_RESULTS", str(tmp_path_factory.mktemp("results")))
+    private_environment(mp, tmp_path_factory, assets=root, tasks=tasks, data=data,
+                        results=tmp_path_factory.mktemp("results"))
     task = load_task("tiny")
     plan_objects(["ball"], hand=task.config["hand"], config=planner_config(task.config["planner"]),
                  seed=task.config["planner"]["seed"], workers=1)

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import make_private_assets
+from conftest import make_private_assets, private_environment
 
 from graspbench.dataset import (
     DEPTH_UNIT,
@@ -94,10 +94,7 @@ def env(tmp_path_factory):
     (tasks / "t.toml").write_text(TASK.format(name="t", n=12, shard=5, extra=""))
     data = tmp_path_factory.mktemp("data")
     mp = pytest.MonkeyPatch()
-    mp.setenv("GRASPBENCH_ASSETS", str(root))
-    mp.setenv("GRASPBENCH_TASKS", str(tasks))
-    mp.setenv("GRASPBENCH_CACHE", str(tmp_path_factory.mktemp("cache")))
-    mp.setenv("GRASPBENCH_DATA", str(data))
+    private_environment(mp, tmp_path_factory, assets=root, tasks=tasks, data=data)
     for name in OBJECTS:
         geom = ObjectGeometry.load(name)
         meta = {"hand": HAND, "object": name, "seed": 0, "joint_names": [f"j{i}" for i in range(10)],
