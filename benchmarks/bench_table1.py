@@ -23,6 +23,7 @@ import json
 import os
 import platform
 import shutil
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -48,14 +49,6 @@ def avpp_stepping(T, points, radii, hand, step, max_distance):
     return None
 
 
-def ev_h(task) -> int:
-    return int(task.config["camera"]["height"])
-
-
-def ev_w(task) -> int:
-    return int(task.config["camera"]["width"])
-
-
 def parts(task, objects, samples, method):
     from graspbench.benchmark import EvaluationConfig, ObjectEvaluator
     from graspbench.evaluation import evaluate_grasp, evaluate_robustness
@@ -68,7 +61,8 @@ def parts(task, objects, samples, method):
     hand = load_hand(task.config["hand"])
     poly = HandPolytopes.from_hand(hand, cfg.preshape)
     rows = []
-    method.predict(np.full((ev_h(task), ev_w(task)), 0.42, np.float32), None)  # compile once, outside the timings
+    cam = task.config["camera"]
+    method.predict(np.full((cam["height"], cam["width"]), 0.42, np.float32), None)  # compile once, outside the timings
     for name in objects:
         ev = ObjectEvaluator(task, name, hand, poly, cfg)
         t = {"render": 0.0, "predict": 0.0, "avpp": 0.0, "avpp_stepping": 0.0, "nominal": 0.0, "robustness": 0.0}
@@ -120,7 +114,8 @@ def end_to_end(task, objects, samples, workers):
         benchmark.evaluate(t, "dcnn", workers=workers, progress=progress, write_results=False)
         wall = time.perf_counter() - t0
         (ta, na), (tb, nb) = marks[0], marks[-1]
-        rate = (nb - na) / (tb - ta) if tb > ta else float("nan")
+        # too few samples for a steady rate (one progress mark): the whole run's rate instead
+        rate = (nb - na) / (tb - ta) if nb > na and tb > ta else samples * len(objects) / wall
         return {"workers": workers, "samples": samples * len(objects), "wall_s": wall,
                 "samples_per_s_steady": rate, "startup_s": marks[0][0] - t0}
     finally:
@@ -168,7 +163,7 @@ def main() -> None:
            "avpp_speedup_vs_stepping": per["avpp_stepping_s"] / per["avpp_s"], "end_to_end": e2e,
            "projected_full_min": projected, "load_average": os.getloadavg(),
            "machine": {"cpus": os.cpu_count(), "platform": platform.platform(), "python": platform.python_version()},
-           "command": "python benchmarks/bench_table1.py " + " ".join(os.sys.argv[1:])}
+           "command": "python benchmarks/bench_table1.py " + " ".join(sys.argv[1:])}
     path = results_dir() / "benchmarks" / "table1.json"
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(out, indent=2) + "\n")

@@ -146,7 +146,7 @@ class ObjectEvaluator:
     def depth(self, T_cam_obj) -> np.ndarray:
         return self.renderer.render(np.asarray(T_cam_obj, dtype=np.float64))
 
-    def execute_and_score(self, k: int, T_cam_obj, depth, execution, exec_cfg) -> dict[str, Any]:
+    def execute_and_score(self, k: int, T_cam_obj, depth, execution) -> dict[str, Any]:
         """Score one executed grasp (an `graspbench.execution.Execution`) at the object's true pose."""
         from graspbench.evaluation import evaluate_grasp, evaluate_robustness
         from graspbench.transforms import invert
@@ -185,6 +185,11 @@ class ObjectEvaluator:
         return rec
 
 
+def wants_z_compensation(method, exec_cfg) -> bool:
+    """Z-compensation applies when the task turns it on and the method asks for it."""
+    return bool(exec_cfg.z_compensation and getattr(method, "z_compensation", True))
+
+
 def run_method(method, depth, camera, exec_cfg, polytopes, truth: tuple[str, np.ndarray] | None = None,
                prediction=None):
     """Z-compensation → method → shift back → AVPP for one image. `prediction`: a pose already
@@ -196,7 +201,7 @@ def run_method(method, depth, camera, exec_cfg, polytopes, truth: tuple[str, np.
     t0 = time.perf_counter()
     shift = 0.0
     try:
-        use_z = exec_cfg.z_compensation and getattr(method, "z_compensation", True)
+        use_z = wants_z_compensation(method, exec_cfg)
         image = depth
         if use_z:
             image, shift = z_compensate(depth, exec_cfg.distance)
@@ -294,7 +299,7 @@ def evaluate_chunk(job: dict[str, Any]) -> dict[str, Any]:
     if not isinstance(method, GroundTruthMethod) and type(method).predict_batch is not _base_predict_batch():
         # one batched forward pass (the DCNN); a failure falls back to one call per image
         try:
-            use_z = ctx.exec_cfg.z_compensation and getattr(method, "z_compensation", True)
+            use_z = wants_z_compensation(method, ctx.exec_cfg)
             images = np.stack([z_compensate(d, ctx.exec_cfg.distance)[0] if use_z else d for _, d in views])
             out = np.asarray(method.predict_batch(images, ctx.camera))
             if out.shape == (len(ks), 4, 4):
@@ -306,7 +311,7 @@ def evaluate_chunk(job: dict[str, Any]) -> dict[str, Any]:
     for k, (T_cam_obj, depth), pred in zip(ks, views, predictions):
         ts = time.perf_counter()
         ex = run_method(method, depth, ctx.camera, ctx.exec_cfg, ctx.polytopes, (ev.name, T_cam_obj), pred)
-        rec = ev.execute_and_score(k, T_cam_obj, depth, ex, ctx.exec_cfg)
+        rec = ev.execute_and_score(k, T_cam_obj, depth, ex)
         rec["seconds"] = round(time.perf_counter() - ts, 4)
         records.append(rec)
         if notify is not None:

@@ -10,8 +10,6 @@ from __future__ import annotations
 import sys
 import time
 
-STAGES = ["hands", "objects", "plan", "dataset", "train", "evaluate"]  # all there are, in order
-
 
 def _log(msg: str) -> None:
     print(msg, file=sys.stderr, flush=True)

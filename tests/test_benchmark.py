@@ -78,15 +78,6 @@ def fresh(tmp_path, monkeypatch):
     return tmp_path
 
 
-def _report_available() -> bool:
-    try:
-        from graspbench import report
-
-        return hasattr(report, "aggregate") and hasattr(report, "write_table")
-    except Exception:
-        return False
-
-
 def records(task, spec) -> list[dict]:
     """Every record in the chunk files of a run, in (object, sample) order."""
     folder = work_dir(task.name, method_slug(spec)) / "chunks"
@@ -152,8 +143,7 @@ class InsideObject(GroundTruthMethod):
     (ReturnsScaled(), "not a rotation matrix"),
 ])
 def test_a_failing_method_is_recorded_per_sample_and_the_run_completes(task, fresh, method, why):
-    write = _report_available()
-    res = evaluate(task, method.name, workers=1, method=method, write_results=write)
+    res = evaluate(task, method.name, workers=1, method=method)
     recs = records(task, method.name)
     assert len(recs) == 2 and [r["sample_index"] for r in recs] == [0, 1]
     for r in recs:
@@ -163,19 +153,18 @@ def test_a_failing_method_is_recorded_per_sample_and_the_run_completes(task, fre
         assert r["T_cam_gcp"] is None
         assert r["object_pixels"] > 0  # the view was rendered even though the method failed
     assert res.new_samples == 2
-    if write:
-        rows = res.table["objects"]
-        assert [row["object"] for row in rows] == ["ball"]
-        assert rows[0]["failures"] == 2 and res.table["mean"]["failures"] == 2
-        for row in (*rows, res.table["mean"]):
-            assert row["force_closure"] == 0.0 and row["nominal_force_closure"] == 0.0 and row["valid"] == 0.0
-        assert (res.folder / "samples.csv").is_file()
-        assert why.split(":")[0] in (res.folder / "samples.csv").read_text()
+    rows = res.table["objects"]
+    assert [row["object"] for row in rows] == ["ball"]
+    assert rows[0]["failures"] == 2 and res.table["mean"]["failures"] == 2
+    for row in (*rows, res.table["mean"]):
+        assert row["force_closure"] == 0.0 and row["nominal_force_closure"] == 0.0 and row["valid"] == 0.0
+    assert (res.folder / "samples.csv").is_file()
+    assert why.split(":")[0] in (res.folder / "samples.csv").read_text()
 
 
 def test_a_hand_inside_the_object_without_avpp_is_invalid_everywhere(task, fresh):
     t = task.with_overrides(evaluation={"samples_per_object": 3}, execution={"avpp": False})
-    res = evaluate(t, "inside", workers=1, method=InsideObject(), write_results=_report_available())
+    res = evaluate(t, "inside", workers=1, method=InsideObject())
     recs = records(t, "inside")
     assert len(recs) == 3
     for r in recs:
@@ -188,8 +177,7 @@ def test_a_hand_inside_the_object_without_avpp_is_invalid_everywhere(task, fresh
                                    atol=1e-9)
         assert r["T_cam_gcp"] == r["T_cam_pred"]
     _check_ranges(recs)
-    if res.table:
-        assert res.table["mean"]["valid"] == 0.0 and res.table["mean"]["force_closure"] == 0.0
+    assert res.table["mean"]["valid"] == 0.0 and res.table["mean"]["force_closure"] == 0.0
 
 
 def test_avpp_moves_the_same_grasps_out_of_the_object(task, fresh):
@@ -210,21 +198,20 @@ def test_avpp_moves_the_same_grasps_out_of_the_object(task, fresh):
 # ---------------------------------------------------------------------- scores, resumption
 def test_baseline_records_are_in_range(task, fresh):
     t = task.with_overrides(evaluation={"samples_per_object": 3})
-    res = evaluate(t, "centroid", workers=1, write_results=_report_available())
+    res = evaluate(t, "centroid", workers=1)
     recs = records(t, "centroid")
     assert len(recs) == 3 and all(r["status"] == "ok" for r in recs)
     assert any(r["valid"] for r in recs)
     _check_ranges(recs)
     for r in recs:
         assert r["z_shift"] == 0.0  # the centroid reads the camera: no Z-compensation
-    if res.table:
-        for row in (*res.table["objects"], res.table["mean"]):
-            for k in ("valid", "force_closure", "avpp", "nominal_force_closure"):
-                assert 0.0 <= row[k] <= 1.0
-                lo, hi = row[f"{k}_ci"]
-                assert 0.0 <= lo <= row[k] <= hi <= 1.0
-        assert res.table["objects"][0]["valid"] == pytest.approx(np.mean([r["valid"] for r in recs]))
-        assert res.table["objects"][0]["force_closure"] == pytest.approx(np.mean([r["robustness"] for r in recs]))
+    for row in (*res.table["objects"], res.table["mean"]):
+        for k in ("valid", "force_closure", "avpp", "nominal_force_closure"):
+            assert 0.0 <= row[k] <= 1.0
+            lo, hi = row[f"{k}_ci"]
+            assert 0.0 <= lo <= row[k] <= hi <= 1.0
+    assert res.table["objects"][0]["valid"] == pytest.approx(np.mean([r["valid"] for r in recs]))
+    assert res.table["objects"][0]["force_closure"] == pytest.approx(np.mean([r["robustness"] for r in recs]))
 
 
 KEYS = ("object", "sample_index", "status", "reason", "valid", "force_closure", "robustness", "quality",
