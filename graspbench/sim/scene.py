@@ -48,6 +48,21 @@ def primitive_object(kind: str, size, *, rgba=(0.8, 0.3, 0.3, 1.0), name: str = 
     return root
 
 
+def convex_parts_object(name: str, parts, *, rgba=(0.8, 0.3, 0.3, 1.0)):
+    """An object model whose collision geometry is the given convex parts (`trimesh.Trimesh` each,
+    m, object frame), one mesh geom per part as coacd hulls are: for tests and benchmarks."""
+    from dm_control import mjcf
+
+    root = mjcf.RootElement(model=name)
+    body = root.worldbody.add("body", name="object")
+    for i, part in enumerate(parts):
+        root.asset.add("mesh", name=f"part{i}", vertex=np.asarray(part.vertices).ravel().tolist(),
+                       face=np.asarray(part.faces).ravel().tolist())
+        body.add("geom", name=f"hull{i}", type="mesh", mesh=f"part{i}", contype=1, conaffinity=1, group=3,
+                 rgba=list(rgba))
+    return root
+
+
 class HandScene:
     """A compiled hand + object scene with fast pose/joint setters and collision queries.
 
@@ -244,6 +259,15 @@ class HandScene:
         a = self.root_qadr
         self.data.qpos[a:a + 3] = T[:3, 3]
         self.data.qpos[a + 3:a + 7] = quat_wxyz_from_matrix(T[:3, :3])
+
+    def root_qpos(self, T_world_site, site: str | None = None) -> np.ndarray:
+        """`(7,)` free-joint qpos (m, quaternion wxyz) that `set_site_pose(T_world_site, site)` writes."""
+        site = site or self.hand.gcp_site
+        T = np.asarray(T_world_site, dtype=np.float64) @ invert(self._site_in_base[site])
+        out = np.empty(7)
+        out[:3] = T[:3, 3]
+        out[3:] = quat_wxyz_from_matrix(T[:3, :3])
+        return out
 
     def set_site_pose(self, T_world_site, site: str | None = None) -> None:
         """Place the hand so that `site` (default: the GCP) has pose `T_world_site` `(4, 4)`."""

@@ -1,0 +1,404 @@
+"""The evaluation engine: one hand closed from one start configuration against many poses at once.
+
+Contract (DESIGN.md, "The evaluation engine"): `ClosingEngine.close(T_obj_gcp (N, 4, 4), q0)` →
+`BatchClosing` with the final joints `(N, n_joints)`, the links whose last step hit and their
+contacts (point on the object, inward normal, distance; object frame = world), and an
+initial-collision flag (and the colliding links) per pose. Its semantics are Simox's `closeActors`
+exactly as the reference loop `graspbench.sim.closing` (`method="naive"`) computes it; the tests
+compare the two on every shipped hand. A GPU implementation (MuJoCo Warp, JAX) would implement the
+same contract and be checked against the same reference.
+
+The CPU implementation is the numba kernel `graspbench.sim.kernel.close_batch` (see its docstring
+for how a check is answered). It supports hinge and slide finger joints and every MuJoCo collider
+except box–box (whose contacts `mj_collideGeoms` post-filters); a scene outside that gets an
+`EngineUnsupported` naming the reason, and `close_hand` then falls back to the reference loop with
+one warning per scene.
+"""
+
+from __future__ import annotations
+
+import warnings
+from typing import NamedTuple
+
+import mujoco
+import numpy as np
+
+from graspbench.sim.scene import OBJECT, STATIC, HandScene
+
+_HINGE, _SLIDE = int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE)
+
+
+class EngineUnsupported(RuntimeError):
+    """The engine cannot hold its contract for this scene (the message says why)."""
+
+
+class EngineFallbackWarning(UserWarning):
+    """`close_hand` uses the reference loop because the engine does not support the scene."""
+
+
+class BatchClosing(NamedTuple):
+    """N closings of one hand. Links are `ClosingEngine.links` (actor links, actor order);
+    `colliding` uses `ClosingEngine.hand_links` (every collidable hand link).
+
+    q: (N, n_joints) float64, rad or m, `hand.joints` order, final joints.
+    initial_collision: (N,) bool — the open hand already penetrated the object (nothing closed).
+    colliding: (N, n_hand_links) bool — which hand links penetrated it then.
+    hit: (N, n_links) bool — links whose last step hit the object (the contacts' links).
+    touching: (N, n_links) bool — hit links with a contact within `contact_distance`.
+    contact_point: (N, n_links, 3) float64, m, object frame — closest object point of each link.
+    contact_normal: (N, n_links, 3) float64, unit, pointing into the object.
+    contact_distance: (N, n_links) float64, m, signed (clipped at 0 in `Contact`).
+    iterations, rounds, queries: (N,) int64 — Simox iterations, rounds, exact pair queries.
+    """
+
+    q: np.ndarray
+    initial_collision: np.ndarray
+    colliding: np.ndarray
+    hit: np.ndarray
+    touching: np.ndarray
+    contact_point: np.ndarray
+    contact_normal: np.ndarray
+    contact_distance: np.ndarray
+    iterations: np.ndarray
+    rounds: np.ndarray
+    queries: np.ndarray
+
+
+def mujoco_tests_pair(m: mujoco.MjModel, g: int, h: int) -> bool:
+    """Whether `mj_collision` would hand geoms `g`, `h` to a narrow-phase collider (MuJoCo's filters:
+    same or welded bodies, two dof-less welds, parent–child welds unless `filterparent` is off,
+    `<exclude>`, the contype/conaffinity bitmask, and the existence of a collider)."""
+    b1, b2 = int(m.geom_bodyid[g]), int(m.geom_bodyid[h])
+    if b1 == b2:
+        return False
+    w1, w2 = int(m.body_weldid[b1]), int(m.body_weldid[b2])
+    if w1 == w2 or (m.body_dofnum[w1] == 0 and m.body_dofnum[w2] == 0):
+        return False
+    if not m.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_FILTERPARENT:
+        p1, p2 = int(m.body_weldid[m.body_parentid[w1]]), int(m.body_weldid[m.body_parentid[w2]])
+        if w1 != 0 and w2 != 0 and (w1 == p2 or w2 == p1):
+            return False
+    sig = (min(b1, b2) << 16) + max(b1, b2)
+    if sig in set(int(s) for s in m.exclude_signature):
+        return False
+    if not ((m.geom_contype[g] & m.geom_conaffinity[h]) or (m.geom_contype[h] & m.geom_conaffinity[g])):
+        return False
+    f1, f2 = collider_order(m, g, h)
+    from graspbench.sim.mjffi import collision_function
+
+    return collision_function(int(m.geom_type[f1]), int(m.geom_type[f2])) != 0
+
+
+def collider_order(m: mujoco.MjModel, g: int, h: int) -> tuple[int, int]:
+    """The geom order in which `mj_collision` calls the collider: the geom of the lower body first
+    (its body-pair loops), then swapped if its type is larger (`mj_collideGeoms`)."""
+    a, b = (g, h) if (m.geom_bodyid[g], g) < (m.geom_bodyid[h], h) else (h, g)
+    if m.geom_type[a] > m.geom_type[b]:
+        a, b = b, a
+    return int(a), int(b)
+
+
+class ClosingEngine:
+    """The compiled closing of one scene's hand (build once per scene: `ClosingEngine.of(scene)`)."""
+
+    def __init__(self, scene: HandScene):
+        from graspbench.sim import mjffi
+
+        self.scene = scene
+        m, d, hand = scene.model, scene.data, scene.hand
+        self._check_model(m)
+        nJ = len(hand.joints)
+        self.fn = np.array([mjffi.address("mj_kinematics"), mjffi.address("mj_geomDistance")], dtype=np.intp)
+        lo = np.array([j.range[0] for j in hand.joints])
+        hi = np.array([j.range[1] for j in hand.joints])
+        self.lo, self.hi = lo - 1e-12, hi + 1e-12
+        self.lo_raw, self.hi_raw = lo, hi
+        self.step = np.array([j.step * j.direction for j in hand.joints], dtype=np.float64)
+        self.qadr = np.asarray(scene.qadr, dtype=np.int64)
+        k, aj = 0, []
+        for a in hand.actors:
+            aj.append((k, k + len(a.joints)))
+            k += len(a.joints)
+        self.actor_j = np.array(aj, dtype=np.int64).reshape(-1, 2)
+        self._build_kinematics(m, scene)
+        # links: actor links (hit/contact reporting) and every collidable hand link (initial test)
+        self.links = [link for a in hand.actors for link in a.links]
+        self.link_actor = [a.name for a in hand.actors for _ in a.links]
+        self.links_by_name = np.array(sorted(range(len(self.links)), key=lambda i: self.links[i]), dtype=np.int64)
+        link_index = {link: i for i, link in enumerate(self.links)}
+        self.hand_links = sorted(set(scene.link_of_geom.values()))
+        hand_link_index = {link: i for i, link in enumerate(self.hand_links)}
+        geoms_of = {link: sorted(g for g, lk in scene.link_of_geom.items() if lk == link) for link in self.links}
+        self.link_geom_ptr = np.cumsum([0] + [len(geoms_of[lk]) for lk in self.links]).astype(np.int64)
+        self.link_geom = np.array([g for lk in self.links for g in geoms_of[lk]], dtype=np.int64)
+        self.object_geoms = np.asarray(scene.object_geoms, dtype=np.int64)
+        self._build_pairs(m, scene, link_index)
+        self._build_initial_pairs(m, scene, hand_link_index)
+        self.con = np.zeros((mjffi.MAXCONPAIR, mjffi.PRECONTACT_DOUBLES))
+        self.fromto = np.zeros(6)
+        self._nJ = nJ
+
+    # ------------------------------------------------------------------ building
+    @classmethod
+    def of(cls, scene: HandScene) -> "ClosingEngine":
+        """The scene's engine (built on first use and kept); raises `EngineUnsupported` (also kept)."""
+        cache = scene._closing_cache
+        got = cache.get("engine")
+        if got is None:
+            try:
+                got = cls(scene)
+            except EngineUnsupported as exc:
+                got = exc
+            cache["engine"] = got
+        if isinstance(got, EngineUnsupported):
+            raise got
+        return got
+
+    @staticmethod
+    def _check_model(m: mujoco.MjModel) -> None:
+        if m.npair:
+            raise EngineUnsupported("the scene has explicit <pair> contacts")
+        if m.nflex:
+            raise EngineUnsupported("the scene has flex bodies")
+        if m.opt.enableflags & mujoco.mjtEnableBit.mjENBL_OVERRIDE:
+            raise EngineUnsupported("contact override is enabled")
+        off = mujoco.mjtDisableBit
+        if m.opt.disableflags & (off.mjDSBL_CONTACT | off.mjDSBL_CONSTRAINT):
+            raise EngineUnsupported("contacts are disabled in the scene")
+
+    def _build_kinematics(self, m: mujoco.MjModel, scene: HandScene) -> None:
+        """The bodies the finger joints move (own forward kinematics) and, per joint, which of them."""
+        parent = m.body_parentid
+        subtree: dict[int, list[int]] = {}
+        for j, jid in enumerate(scene.joint_ids):
+            jb = int(m.jnt_bodyid[jid])
+            subtree[j] = [b for b in range(m.nbody) if _is_ancestor(parent, jb, b)]
+        fk = sorted({b for bs in subtree.values() for b in bs})
+        for b in fk:
+            for k in range(m.body_jntadr[b], m.body_jntadr[b] + m.body_jntnum[b]):
+                if m.jnt_type[k] not in (_HINGE, _SLIDE):
+                    name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, k) or str(k)
+                    raise EngineUnsupported(f"joint {name!r} below a finger joint is neither hinge nor slide")
+        index = {b: i for i, b in enumerate(fk)}
+        self.fk_body = np.array(fk, dtype=np.int64)
+        ptr, flat = [0], []
+        for j in range(len(scene.joint_ids)):
+            flat += [index[b] for b in subtree[j]]
+            ptr.append(len(flat))
+        self.joint_fk_ptr = np.array(ptr, dtype=np.int64)
+        self.joint_fk = np.array(flat, dtype=np.int64)
+        self.body_parent = np.asarray(m.body_parentid, dtype=np.int64)
+        self.body_pos = np.array(m.body_pos)
+        self.body_quat = np.array(m.body_quat)
+        self.body_jnt = np.stack([m.body_jntadr, m.body_jntnum], axis=1).astype(np.int64)
+        self.jnt_type = np.asarray(m.jnt_type, dtype=np.int64)
+        self.jnt_axis = np.array(m.jnt_axis)
+        self.jnt_pos = np.array(m.jnt_pos)
+        self.jnt_qadr = np.asarray(m.jnt_qposadr, dtype=np.int64)
+        self.qpos0 = np.array(m.qpos0)
+        self.body_geom = np.stack([m.body_geomadr, m.body_geomnum], axis=1).astype(np.int64)
+        self.geom_pos = np.array(m.geom_pos)
+        self.geom_quat = np.array(m.geom_quat)
+        self.geom_rbound = np.array(m.geom_rbound)
+        self.geom_aabb = np.array(m.geom_aabb)
+        self._build_hulls(m, scene)
+
+    def _build_hulls(self, m, scene: HandScene) -> None:
+        """Per hand and object geom, points in its frame whose convex hull contains it: a mesh's
+        vertices; the corners of a primitive's local bounding box (an over-estimate is a valid bound)."""
+        pts: list[np.ndarray] = []
+        used = set(int(g) for g in scene.hand_geoms) | set(int(g) for g in scene.object_geoms)
+        for g in range(m.ngeom):
+            if g not in used:
+                pts.append(np.zeros((0, 3)))
+            elif m.geom_type[g] == mujoco.mjtGeom.mjGEOM_MESH:
+                i = int(m.geom_dataid[g])
+                pts.append(np.array(m.mesh_vert[m.mesh_vertadr[i]:m.mesh_vertadr[i] + m.mesh_vertnum[i]], dtype=np.float64))
+            else:
+                half = _primitive_half_extents(int(m.geom_type[g]), m.geom_size[g], float(m.geom_rbound[g]))
+                pts.append(np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * half)
+        self.geom_vert_ptr = np.cumsum([0] + [len(p) for p in pts]).astype(np.int64)
+        self.geom_vert = np.concatenate(pts).reshape(-1, 3) if pts else np.zeros((0, 3))
+
+    def _pair_row(self, m, scene, g: int, h: int):
+        from graspbench.sim import mjffi
+
+        f1, f2 = collider_order(m, g, h)
+        fn = mjffi.collision_function(int(m.geom_type[f1]), int(m.geom_type[f2]))
+        if fn == mjffi.collision_function(int(mujoco.mjtGeom.mjGEOM_BOX), int(mujoco.mjtGeom.mjGEOM_BOX)):
+            raise EngineUnsupported(f"box-box geom pair ({_geom_name(m, g)}, {_geom_name(m, h)}): MuJoCo "
+                                    "post-filters its contacts")
+        return f1, f2, fn, float(max(m.geom_margin[g], m.geom_margin[h]))
+
+    def _build_pairs(self, m, scene: HandScene, link_index: dict[str, int]) -> None:
+        """Per actor: every geom pair with one geom of the actor that `mj_collision` tests — against
+        the object first, then static links and other actors — with the joints that move it."""
+        R = scene._speed_radius  # (n_joints, ngeom) m per unit of each joint
+        absstep = np.abs(self.step)
+        owner = scene.owner
+        rows_i, rows_f, kidx, kch, fns, ranges = [], [], [], [], [], []
+        for a in range(len(scene.hand.actors)):
+            start = len(rows_i)
+            mine = [int(g) for g in scene.actor_geoms[a]]
+            others = [int(h) for h in np.flatnonzero((owner >= STATIC) & (owner != a))]
+            for want_object in (True, False):
+                for g in mine:
+                    cands = [int(h) for h in scene.object_geoms] if want_object else others
+                    for h in cands:
+                        if not mujoco_tests_pair(m, g, h):
+                            continue
+                        f1, f2, fn, margin = self._pair_row(m, scene, g, h)
+                        js = [j for j in range(R.shape[0]) if R[j, g] + R[j, h] > 0]
+                        ch = [float((R[j, g] + R[j, h]) * (1 + 1e-9)) for j in js]
+                        rows_i.append([g, h, f1, f2, int(owner[h] == OBJECT), link_index[scene.link_of_geom[g]], int(owner[h] >= 0)])
+                        rows_f.append([float(m.geom_rbound[g] + m.geom_rbound[h]), margin,
+                                       float(sum(c * absstep[j] for j, c in zip(js, ch)))])
+                        kidx.append(js)
+                        kch.append(ch)
+                        fns.append(fn)
+            ranges.append((start, len(rows_i)))
+        K = max([len(k) for k in kidx], default=1) or 1
+        self.actor_pairs = np.array(ranges, dtype=np.int64).reshape(-1, 2)
+        self.pair_i = np.array(rows_i, dtype=np.int64).reshape(-1, 7)
+        self.pair_f = np.array(rows_f, dtype=np.float64).reshape(-1, 3)
+        self.pair_kidx = np.full((len(kidx), K), -1, dtype=np.int64)
+        self.pair_kch = np.zeros((len(kidx), K))
+        for p, (js, ch) in enumerate(zip(kidx, kch)):
+            self.pair_kidx[p, :len(js)] = js
+            self.pair_kch[p, :len(ch)] = ch
+        self.pair_fn = np.array(fns, dtype=np.intp)
+
+    def _build_initial_pairs(self, m, scene: HandScene, hand_link_index: dict[str, int]) -> None:
+        """Every hand geom (fingers and static links) against every object geom, as `mj_collision`
+        tests them for `HandScene.hand_object_collisions`."""
+        rows_i, rows_f, fns = [], [], []
+        for g in scene.hand_geoms:
+            for h in scene.object_geoms:
+                g, h = int(g), int(h)
+                if not mujoco_tests_pair(m, g, h):
+                    continue
+                f1, f2, fn, margin = self._pair_row(m, scene, g, h)
+                rows_i.append([g, h, f1, f2, hand_link_index[scene.link_of_geom[g]]])
+                rows_f.append([float(m.geom_rbound[g] + m.geom_rbound[h]), margin])
+                fns.append(fn)
+        self.init_i = np.array(rows_i, dtype=np.int64).reshape(-1, 5)
+        self.init_f = np.array(rows_f, dtype=np.float64).reshape(-1, 2)
+        self.init_fn = np.array(fns, dtype=np.intp)
+
+    # ------------------------------------------------------------------ the contract
+    def root_poses(self, T_obj_gcp) -> np.ndarray:
+        """`(N, 4, 4)` GCP poses (object frame) → `(N, 7)` free-joint qpos of the hand, computed as
+        `HandScene.set_gcp_pose` does (so the reference sees the very same numbers)."""
+        T = np.asarray(T_obj_gcp, dtype=np.float64).reshape(-1, 4, 4)
+        return np.array([self.scene.root_qpos(t) for t in T]).reshape(-1, 7)
+
+    def close(self, T_obj_gcp=None, q0=None, *, roots=None, check_initial: bool = True, max_rounds: int = 50,
+              contact_distance: float = 0.01) -> BatchClosing:
+        """Close the hand from joints `q0` (`(n_joints,)`, default open) at each GCP pose
+        `T_obj_gcp (N, 4, 4)` (object frame; an object displaced by P with the hand fixed is
+        `P⁻¹·T`), or at free-joint qpos `roots (N, 7)`. Leaves the scene at the last closing."""
+        from graspbench.sim.kernel import close_batch
+
+        scene = self.scene
+        m, d = scene.model, scene.data
+        roots = self.root_poses(T_obj_gcp) if roots is None else np.ascontiguousarray(roots, dtype=np.float64).reshape(-1, 7)
+        q0 = np.zeros(self._nJ) if q0 is None else np.ascontiguousarray(q0, dtype=np.float64)
+        N, nL = len(roots), len(self.links)
+        out = BatchClosing(
+            q=np.zeros((N, self._nJ)), initial_collision=np.zeros(N, bool),
+            colliding=np.zeros((N, len(self.hand_links)), bool), hit=np.zeros((N, nL), bool),
+            touching=np.zeros((N, nL), bool), contact_point=np.zeros((N, nL, 3)),
+            contact_normal=np.zeros((N, nL, 3)), contact_distance=np.full((N, nL), np.inf),
+            iterations=np.zeros(N, np.int64), rounds=np.zeros(N, np.int64), queries=np.zeros(N, np.int64))
+        need_py = np.zeros(N, bool)
+        stats = np.zeros((N, 8), np.int64)
+        close_batch(self.fn, m._address, d._address, d.qpos, d.xpos, d.xquat, d.xmat, d.geom_xpos, d.geom_xmat,
+                    self.geom_rbound, self.geom_aabb, int(scene.root_qadr), roots, q0, self.qadr, self.lo, self.hi, self.step,
+                    self.actor_j, self.fk_body, self.body_parent, self.body_pos, self.body_quat, self.body_jnt,
+                    self.jnt_type, self.jnt_axis, self.jnt_pos, self.jnt_qadr, self.qpos0, self.body_geom,
+                    self.geom_pos, self.geom_quat, self.joint_fk_ptr, self.joint_fk, self.geom_vert_ptr, self.geom_vert,
+                    self.actor_pairs, self.pair_i, self.pair_f, self.pair_kidx, self.pair_kch, self.pair_fn,
+                    self.init_i, self.init_f, self.init_fn, self.link_geom_ptr, self.link_geom, self.object_geoms,
+                    bool(check_initial), int(max_rounds), float(contact_distance), self.con, self.con.ctypes.data,
+                    self.fromto, self.fromto.ctypes.data,
+                    out.q, out.initial_collision, out.colliding, out.hit, out.touching, out.contact_point,
+                    out.contact_normal, out.contact_distance, need_py, stats)
+        out.iterations[:], out.rounds[:], out.queries[:] = stats[:, 0], stats[:, 1], stats[:, 2]
+        self.last_stats = stats
+        for n in np.flatnonzero(need_py):
+            self._reference_contacts(out, int(n), roots[n], contact_distance)
+        if N and need_py[-1]:
+            scene.data.qpos[scene.root_qadr:scene.root_qadr + 7] = roots[-1]
+            scene.set_joints(out.q[-1])
+        return out
+
+    def _reference_contacts(self, out: BatchClosing, n: int, root, contact_distance: float) -> None:
+        """Contacts of closing `n` by `HandScene.contacts_of_links` (a touching pair's normal is
+        MuJoCo's contact frame, which the kernel leaves to the reference)."""
+        scene = self.scene
+        scene.data.qpos[scene.root_qadr:scene.root_qadr + 7] = root
+        scene.set_joints(out.q[n])
+        names = {self.links[i] for i in np.flatnonzero(out.hit[n])}
+        found = scene.contacts_of_links(names, contact_distance)
+        out.touching[n] = False
+        for i, link in enumerate(self.links):
+            if link in found:
+                p, nrm, dist = found[link]
+                out.touching[n, i] = True
+                out.contact_point[n, i], out.contact_normal[n, i], out.contact_distance[n, i] = p, nrm, dist
+
+    def result(self, batch: BatchClosing, n: int):
+        """Closing `n` of a batch as the reference's `ClosingResult`."""
+        from graspbench.sim.closing import ClosingResult, Contact
+
+        q = batch.q[n].copy()
+        if batch.initial_collision[n]:
+            links = [self.hand_links[i] for i in np.flatnonzero(batch.colliding[n])]
+            return ClosingResult(q=q, contacts=[], initial_collision=True, colliding_links=links,
+                                 collision_checks=int(batch.queries[n]))
+        contacts = [Contact(self.links[i], batch.contact_point[n, i].copy(), batch.contact_normal[n, i].copy(),
+                            max(float(batch.contact_distance[n, i]), 0.0), self.link_actor[i])
+                    for i in np.flatnonzero(batch.touching[n])]
+        contacts.sort(key=lambda c: c.link)
+        can = ((q + self.step >= self.lo) & (q + self.step <= self.hi))
+        names = self.scene.hand.joint_names
+        return ClosingResult(q=q, contacts=contacts, iterations=int(batch.iterations[n]), rounds=int(batch.rounds[n]),
+                             collision_checks=int(batch.queries[n]),
+                             stop_reason={nm: ("contact" if can[i] else "limit") for i, nm in enumerate(names)})
+
+
+def engine_or_none(scene: HandScene) -> ClosingEngine | None:
+    """The scene's engine, or None (with one `EngineFallbackWarning` per scene) where it is unsupported."""
+    try:
+        return ClosingEngine.of(scene)
+    except EngineUnsupported as exc:
+        if not scene._closing_cache.get("engine_warned"):
+            scene._closing_cache["engine_warned"] = True
+            warnings.warn(f"closing engine: hand {scene.hand.name!r}: {exc}; using the reference loop",
+                          EngineFallbackWarning, stacklevel=3)
+        return None
+
+
+def _primitive_half_extents(kind: int, size, rbound: float) -> np.ndarray:
+    """Half-extents (m) of a primitive geom's bounding box in its own frame."""
+    G = mujoco.mjtGeom
+    if kind == G.mjGEOM_BOX or kind == G.mjGEOM_ELLIPSOID:
+        return np.array(size[:3], dtype=np.float64)
+    if kind == G.mjGEOM_CAPSULE:
+        return np.array([size[0], size[0], size[1] + size[0]])
+    if kind == G.mjGEOM_CYLINDER:
+        return np.array([size[0], size[0], size[1]])
+    return np.full(3, rbound)  # sphere and anything else: the bounding sphere's box
+
+
+def _is_ancestor(parent, a: int, b: int) -> bool:
+    """Whether body `a` is `b` or one of its ancestors."""
+    while b > 0:
+        if b == a:
+            return True
+        b = int(parent[b])
+    return a == b
+
+
+def _geom_name(m, g: int) -> str:
+    return mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, g) or f"geom {g}"

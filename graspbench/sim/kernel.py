@@ -1,0 +1,502 @@
+"""The closing engine's compiled kernel: Simox's `closeActors` for many hand poses, in numba.
+
+Exactly the reference loop of `graspbench.sim.closing` (`method="naive"`): actor order, J0 before
+J1, a step that hits is reverted, rounds while a round took more than 2 iterations, contacts = links
+whose last step hit. Only *how* a check is answered differs. A check of actor `a` asks "does any
+geom pair that `mj_collision` would test, with one geom of `a`, penetrate?" (and which of `a`'s
+links penetrate the object). Per pair, cheapest first:
+
+1. the pair's answer at the very same joint values (a reverted step is retried each iteration);
+2. a lower bound on its distance: the last exact distance less `Σ_k |Δq_k|·charge_k` (`charge` =
+   how fast a unit of joint `k` can shrink the pair's distance, from `HandScene._joint_geom_radius`);
+   above `CLEAR` the pair certainly does not penetrate;
+3. the bounding-sphere distance and `mj_geomDistance` at poses from the kernel's own forward
+   kinematics of the moved links: beyond ±`CLEAR` the sign is certain (the own kinematics differs
+   from `mj_kinematics` by rounding, ~1e-16 m);
+4. within ±`CLEAR` of contact: `mj_kinematics` and the pair's own narrow-phase collider
+   (`mjCOLLISIONFUNC`, called as `mj_collideGeoms` calls it: geoms ordered by type, the pair's
+   margin) — the reference's own computation, bit for bit.
+
+Whole checks are skipped while every pair of the actor is certainly clear for the coming
+iterations (each joint steps at most once per iteration). Contacts are computed at the final joints
+after `mj_kinematics`, with the reference's `mj_geomDistance` calls; a touching pair (distance
+≤ 1e-6, whose normal the reference takes from MuJoCo's contact frame) is flagged for the Python
+reference to compute.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from graspbench.sim.mjffi import call_collider, call_geom_distance, call_model_data
+
+CLEAR = 1e-5  # m: a pair whose distance bound is above this certainly does not penetrate
+DIST_CAP = 0.05  # m: distances are asked for up to this
+_NEVER = -(1 << 60)
+
+
+@njit(cache=True)
+def _mat_from_quat(w, x, y, z, out, o):
+    out[o + 0] = w * w + x * x - y * y - z * z
+    out[o + 1] = 2.0 * (x * y - w * z)
+    out[o + 2] = 2.0 * (x * z + w * y)
+    out[o + 3] = 2.0 * (x * y + w * z)
+    out[o + 4] = w * w - x * x + y * y - z * z
+    out[o + 5] = 2.0 * (y * z - w * x)
+    out[o + 6] = 2.0 * (x * z - w * y)
+    out[o + 7] = 2.0 * (y * z + w * x)
+    out[o + 8] = w * w - x * x - y * y + z * z
+
+
+@njit(cache=True)
+def _qmul(a0, a1, a2, a3, b0, b1, b2, b3):
+    return (a0 * b0 - a1 * b1 - a2 * b2 - a3 * b3,
+            a0 * b1 + a1 * b0 + a2 * b3 - a3 * b2,
+            a0 * b2 - a1 * b3 + a2 * b0 + a3 * b1,
+            a0 * b3 + a1 * b2 - a2 * b1 + a3 * b0)
+
+
+@njit(cache=True)
+def _fk(fk_body, fk_dirty, body_parent, body_pos, body_quat, body_jnt, jnt_type, jnt_axis, jnt_pos, jnt_qadr,
+        qpos0, body_geom, geom_pos, geom_quat, qpos, xpos, xquat, xmat, gxpos, gxmat, R):
+    """Forward kinematics of the dirty bodies of `fk_body` (ascending ids: parents first), written
+    into MuJoCo's `xpos/xquat/xmat` and `geom_xpos/geom_xmat` as `mj_kinematics` would (to rounding)."""
+    for i in range(fk_body.shape[0]):
+        if not fk_dirty[i]:
+            continue
+        fk_dirty[i] = False
+        b = fk_body[i]
+        p = body_parent[b]
+        px, py, pz = body_pos[b, 0], body_pos[b, 1], body_pos[b, 2]
+        X0 = xpos[p, 0] + xmat[p, 0] * px + xmat[p, 1] * py + xmat[p, 2] * pz
+        X1 = xpos[p, 1] + xmat[p, 3] * px + xmat[p, 4] * py + xmat[p, 5] * pz
+        X2 = xpos[p, 2] + xmat[p, 6] * px + xmat[p, 7] * py + xmat[p, 8] * pz
+        q0, q1, q2, q3 = _qmul(xquat[p, 0], xquat[p, 1], xquat[p, 2], xquat[p, 3],
+                               body_quat[b, 0], body_quat[b, 1], body_quat[b, 2], body_quat[b, 3])
+        for k in range(body_jnt[b, 0], body_jnt[b, 0] + body_jnt[b, 1]):
+            _mat_from_quat(q0, q1, q2, q3, R, 0)
+            a = jnt_qadr[k]
+            ang = qpos[a] - qpos0[a]
+            if jnt_type[k] == 3:  # hinge
+                jx, jy, jz = jnt_pos[k, 0], jnt_pos[k, 1], jnt_pos[k, 2]
+                A0 = R[0] * jx + R[1] * jy + R[2] * jz + X0
+                A1 = R[3] * jx + R[4] * jy + R[5] * jz + X1
+                A2 = R[6] * jx + R[7] * jy + R[8] * jz + X2
+                s, c = math.sin(0.5 * ang), math.cos(0.5 * ang)
+                q0, q1, q2, q3 = _qmul(q0, q1, q2, q3, c, s * jnt_axis[k, 0], s * jnt_axis[k, 1], s * jnt_axis[k, 2])
+                _mat_from_quat(q0, q1, q2, q3, R, 0)
+                X0 = A0 - (R[0] * jx + R[1] * jy + R[2] * jz)
+                X1 = A1 - (R[3] * jx + R[4] * jy + R[5] * jz)
+                X2 = A2 - (R[6] * jx + R[7] * jy + R[8] * jz)
+            else:  # slide (the engine admits hinge and slide joints only)
+                ax, ay, az = jnt_axis[k, 0], jnt_axis[k, 1], jnt_axis[k, 2]
+                X0 += (R[0] * ax + R[1] * ay + R[2] * az) * ang
+                X1 += (R[3] * ax + R[4] * ay + R[5] * az) * ang
+                X2 += (R[6] * ax + R[7] * ay + R[8] * az) * ang
+        nq = math.sqrt(q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3)
+        q0, q1, q2, q3 = q0 / nq, q1 / nq, q2 / nq, q3 / nq
+        xpos[b, 0], xpos[b, 1], xpos[b, 2] = X0, X1, X2
+        xquat[b, 0], xquat[b, 1], xquat[b, 2], xquat[b, 3] = q0, q1, q2, q3
+        _mat_from_quat(q0, q1, q2, q3, R, 0)
+        for t in range(9):
+            xmat[b, t] = R[t]
+        for g in range(body_geom[b, 0], body_geom[b, 0] + body_geom[b, 1]):
+            gx, gy, gz = geom_pos[g, 0], geom_pos[g, 1], geom_pos[g, 2]
+            gxpos[g, 0] = X0 + R[0] * gx + R[1] * gy + R[2] * gz
+            gxpos[g, 1] = X1 + R[3] * gx + R[4] * gy + R[5] * gz
+            gxpos[g, 2] = X2 + R[6] * gx + R[7] * gy + R[8] * gz
+            r0, r1, r2, r3 = _qmul(q0, q1, q2, q3, geom_quat[g, 0], geom_quat[g, 1], geom_quat[g, 2], geom_quat[g, 3])
+            _mat_from_quat(r0, r1, r2, r3, R, 9)
+            for t in range(9):
+                gxmat[g, t] = R[9 + t]
+
+
+@njit(cache=True)
+def _moved(g, ref_pose, p, o, geom_vert_ptr, geom_vert, gxpos, gxmat):
+    """How far (m) any point of geom `g` moved from its pose stored at `ref_pose[p, o:o+12]` to its
+    current pose: the largest displacement of the vertices of its local hull (`geom_vert`, geom frame)."""
+    t0 = gxpos[g, 0] - ref_pose[p, o]
+    t1 = gxpos[g, 1] - ref_pose[p, o + 1]
+    t2 = gxpos[g, 2] - ref_pose[p, o + 2]
+    best = 0.0
+    for v in range(geom_vert_ptr[g], geom_vert_ptr[g + 1]):
+        x, y, z = geom_vert[v, 0], geom_vert[v, 1], geom_vert[v, 2]
+        e0 = (gxmat[g, 0] - ref_pose[p, o + 3]) * x + (gxmat[g, 1] - ref_pose[p, o + 4]) * y + (gxmat[g, 2] - ref_pose[p, o + 5]) * z + t0
+        e1 = (gxmat[g, 3] - ref_pose[p, o + 6]) * x + (gxmat[g, 4] - ref_pose[p, o + 7]) * y + (gxmat[g, 5] - ref_pose[p, o + 8]) * z + t1
+        e2 = (gxmat[g, 6] - ref_pose[p, o + 9]) * x + (gxmat[g, 7] - ref_pose[p, o + 10]) * y + (gxmat[g, 8] - ref_pose[p, o + 11]) * z + t2
+        d2 = e0 * e0 + e1 * e1 + e2 * e2
+        if d2 > best:
+            best = d2
+    return math.sqrt(best) * (1.0 + 1e-12) + 1e-15
+
+
+@njit(cache=True)
+def _obb_gap(g, h, gxpos, gxmat, aabb):
+    """A lower bound (m) on the distance between geoms `g` and `h`: the largest separation of their
+    oriented bounding boxes (MuJoCo's `geom_aabb`, geom frame) over the 15 axes of the separating
+    axis test. Negative when the boxes overlap."""
+    ca = np.empty(3)
+    cb = np.empty(3)
+    for i in range(3):
+        ca[i] = gxpos[g, i] + gxmat[g, 3 * i] * aabb[g, 0] + gxmat[g, 3 * i + 1] * aabb[g, 1] + gxmat[g, 3 * i + 2] * aabb[g, 2]
+        cb[i] = gxpos[h, i] + gxmat[h, 3 * i] * aabb[h, 0] + gxmat[h, 3 * i + 1] * aabb[h, 1] + gxmat[h, 3 * i + 2] * aabb[h, 2]
+    d0, d1, d2 = cb[0] - ca[0], cb[1] - ca[1], cb[2] - ca[2]
+    best = -np.inf
+    # C[i, j] = a_i . b_j (a_i, b_j: box axes = columns of the rotation matrices)
+    C = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            C[i, j] = gxmat[g, i] * gxmat[h, j] + gxmat[g, 3 + i] * gxmat[h, 3 + j] + gxmat[g, 6 + i] * gxmat[h, 6 + j]
+    ta = np.empty(3)
+    tb = np.empty(3)
+    for i in range(3):
+        ta[i] = d0 * gxmat[g, i] + d1 * gxmat[g, 3 + i] + d2 * gxmat[g, 6 + i]
+        tb[i] = d0 * gxmat[h, i] + d1 * gxmat[h, 3 + i] + d2 * gxmat[h, 6 + i]
+    for i in range(3):  # axes of g
+        r = aabb[g, 3 + i] + aabb[h, 3] * abs(C[i, 0]) + aabb[h, 4] * abs(C[i, 1]) + aabb[h, 5] * abs(C[i, 2])
+        gap = abs(ta[i]) - r
+        if gap > best:
+            best = gap
+    for j in range(3):  # axes of h
+        r = aabb[h, 3 + j] + aabb[g, 3] * abs(C[0, j]) + aabb[g, 4] * abs(C[1, j]) + aabb[g, 5] * abs(C[2, j])
+        gap = abs(tb[j]) - r
+        if gap > best:
+            best = gap
+    for i in range(3):  # a_i x b_j
+        i1, i2 = (i + 1) % 3, (i + 2) % 3
+        for j in range(3):
+            j1, j2 = (j + 1) % 3, (j + 2) % 3
+            s2 = 1.0 - C[i, j] * C[i, j]
+            if s2 < 1e-12:
+                continue  # parallel axes: covered by the face axes
+            ra = aabb[g, 3 + i1] * abs(C[i2, j]) + aabb[g, 3 + i2] * abs(C[i1, j])
+            rb = aabb[h, 3 + j1] * abs(C[i, j2]) + aabb[h, 3 + j2] * abs(C[i, j1])
+            gap = (abs(ta[i2] * C[i1, j] - ta[i1] * C[i2, j]) - ra - rb) / math.sqrt(s2)
+            if gap > best:
+                best = gap
+    return best - 1e-12
+
+
+@njit(cache=True)
+def _support(g, sep, p, geom_vert_ptr, geom_vert, gxpos, gxmat):
+    """max over the points of geom `g` (current pose) of n.x, n = sep[p, :3] (world frame, m)."""
+    n0, n1, n2 = sep[p, 0], sep[p, 1], sep[p, 2]
+    # n in g's frame, then the largest projection of its hull points
+    l0 = gxmat[g, 0] * n0 + gxmat[g, 3] * n1 + gxmat[g, 6] * n2
+    l1 = gxmat[g, 1] * n0 + gxmat[g, 4] * n1 + gxmat[g, 7] * n2
+    l2 = gxmat[g, 2] * n0 + gxmat[g, 5] * n1 + gxmat[g, 8] * n2
+    best = -np.inf
+    for v in range(geom_vert_ptr[g], geom_vert_ptr[g + 1]):
+        x = l0 * geom_vert[v, 0] + l1 * geom_vert[v, 1] + l2 * geom_vert[v, 2]
+        if x > best:
+            best = x
+    return best + n0 * gxpos[g, 0] + n1 * gxpos[g, 1] + n2 * gxpos[g, 2] + 1e-12
+
+
+@njit(cache=True)
+def _support_neg(h, sep, p, geom_vert_ptr, geom_vert, gxpos, gxmat):
+    """max over the points of geom `h` of -n.y, n = sep[p, :3]: so h lies in {y: n.y >= -result}."""
+    sep[p, 0], sep[p, 1], sep[p, 2] = -sep[p, 0], -sep[p, 1], -sep[p, 2]
+    r = _support(h, sep, p, geom_vert_ptr, geom_vert, gxpos, gxmat)
+    sep[p, 0], sep[p, 1], sep[p, 2] = -sep[p, 0], -sep[p, 1], -sep[p, 2]
+    return r
+
+
+@njit(cache=True)
+def close_batch(fn, M, D, qpos, xpos, xquat, xmat, gxpos, gxmat, geom_rbound, geom_aabb,
+                root_adr, roots, q0, qadr, lo, hi, step, actor_j,
+                fk_body, body_parent, body_pos, body_quat, body_jnt, jnt_type, jnt_axis, jnt_pos, jnt_qadr, qpos0,
+                body_geom, geom_pos, geom_quat, joint_fk_ptr, joint_fk, geom_vert_ptr, geom_vert,
+                actor_pairs, pair_i, pair_f, pair_kidx, pair_kch, pair_fn,
+                init_i, init_f, init_fn,
+                link_geom_ptr, link_geom, object_geoms,
+                check_initial, max_rounds, contact_distance, con, con_addr, fromto, fromto_addr,
+                q_out, init_out, init_link, hit_out, touch, cpoint, cnormal, cdist, need_py, stats):
+    """Close the hand from joints `q0` at each of `N` root poses.
+
+    fn: (2,) intp, addresses of mj_kinematics and mj_geomDistance. M, D: mjModel*/mjData*. qpos,
+    xpos, xquat, xmat, gxpos, gxmat: MuJoCo's own arrays (views). roots: (N, 7) float64, the hand's
+    free-joint qpos (m, quaternion wxyz) of each closing, at qpos[root_adr:root_adr+7].
+    geom_rbound (ngeom,), geom_aabb (ngeom, 6): MuJoCo's bounding spheres and boxes. q0, lo, hi,
+    step: (n_joints,) float64 rad or m (lo/hi already widened by 1e-12 as in the reference); qadr:
+    (n_joints,) qpos addresses. actor_j: (n_actors, 2) joint index range of each actor.
+    Pairs (see `graspbench.sim.engine`): actor_pairs (n_actors, 2) range into pair_i (P, 6) int64
+    [g, h, collider g1, collider g2, object pair, link], pair_f (P, 3) [rbound sum, margin, rate],
+    pair_kidx/pair_kch (P, K) joints moving the pair and their distance charge (m per unit; -1 pads),
+    pair_fn (P,) collider addresses. init_*: the same for the initial-collision test (hand × object,
+    [g, h, g1, g2, link]). con: (50, 10) float64 pre-contact buffer at address con_addr; fromto: (6,)
+    float64 at fromto_addr. Outputs per closing n: q_out (N, n_joints); init_out (N,) bool and
+    init_link (N, n_hand_links) bool; hit_out (N, n_links) bool: links whose last step hit the object
+    (the contacts' links); touch (N, n_links) bool: a contact was found within contact_distance, cpoint/cnormal (N, n_links, 3) object frame,
+    cdist (N, n_links) m; need_py (N,) bool: a touching contact to be computed by the reference;
+    stats (N, 8) int64: iterations, rounds, MuJoCo queries (distances and colliders), of them
+    distances during checks, colliders during checks; pair evaluations (sphere test or better);
+    steps; steps checked (not skipped by the clear window)."""
+    N = roots.shape[0]
+    nJ = q0.shape[0]
+    nA = actor_j.shape[0]
+    P = pair_i.shape[0]
+    K = pair_kidx.shape[1]
+    nfk = fk_body.shape[0]
+    kin, dist_fn = fn[0], fn[1]
+    q = np.empty(nJ)
+    fk_dirty = np.zeros(nfk, dtype=np.bool_)
+    R = np.empty(18)
+    dref = np.empty(P)
+    ref = np.empty((P, K))
+    state = np.zeros(P, dtype=np.int8)  # 0 unknown, 1 clear at `ref`, 2 penetrating at `ref`
+    ref_pose = np.empty((P, 24))  # both geoms' poses (xpos, xmat) at `ref`
+    sep = np.empty((P, 4))  # unit n (g towards h) and min over h of n.y: h lies in {y: n.y >= sep[3]}
+    free_until = np.empty(nA, dtype=np.int64)
+    done = np.zeros(nA, dtype=np.bool_)
+    nL = touch.shape[1]
+    hit_link = np.zeros(nL, dtype=np.bool_)
+    for n in range(N):
+        for t in range(7):
+            qpos[root_adr + t] = roots[n, t]
+        for j in range(nJ):
+            q[j] = q0[j]
+            qpos[qadr[j]] = q0[j]
+        call_model_data(kin, M, D)
+        exact = True  # MuJoCo's poses are those of mj_kinematics at the current joints
+        fk_dirty[:] = False
+        queries = 0
+        if check_initial:
+            anyhit = False
+            for ip in range(init_i.shape[0]):
+                g, h = init_i[ip, 0], init_i[ip, 1]
+                dx = gxpos[g, 0] - gxpos[h, 0]
+                dy = gxpos[g, 1] - gxpos[h, 1]
+                dz = gxpos[g, 2] - gxpos[h, 2]
+                if math.sqrt(dx * dx + dy * dy + dz * dz) - init_f[ip, 0] > init_f[ip, 1] + 1e-9:
+                    continue
+                if _obb_gap(g, h, gxpos, gxmat, geom_aabb) > init_f[ip, 1] + 1e-9:
+                    continue
+                queries += 1
+                nc = call_collider(init_fn[ip], M, D, con_addr, init_i[ip, 2], init_i[ip, 3], init_f[ip, 1])
+                for c in range(nc):
+                    if con[c, 0] < 0:
+                        init_link[n, init_i[ip, 4]] = True
+                        anyhit = True
+                        break
+            if anyhit:
+                init_out[n] = True
+                for j in range(nJ):
+                    q_out[n, j] = q0[j]
+                stats[n, 2] = queries
+                continue
+        state[:] = 0
+        free_until[:] = _NEVER
+        tick = 0
+        rounds = 0
+        total = 0
+        while True:
+            rounds += 1
+            done[:] = False
+            hit_link[:] = False
+            iterations = 0
+            active = nA
+            while active > 0:
+                iterations += 1
+                tick += 1
+                for a in range(nA):
+                    if done[a]:
+                        continue
+                    moved = False
+                    for j in range(actor_j[a, 0], actor_j[a, 1]):
+                        old = q[j]
+                        v = old + step[j]
+                        if v < lo[j] or v > hi[j]:
+                            continue
+                        q[j] = v
+                        qpos[qadr[j]] = v
+                        exact = False
+                        for t in range(joint_fk_ptr[j], joint_fk_ptr[j + 1]):
+                            fk_dirty[joint_fk[t]] = True
+                        hit = False
+                        stats[n, 6] += 1
+                        if tick > free_until[a]:
+                            stats[n, 7] += 1
+                            # ---- the check of actor a at the tentative joints
+                            lbmin = np.inf
+                            for p in range(actor_pairs[a, 0], actor_pairs[a, 1]):
+                                if hit and pair_i[p, 4] == 0:
+                                    break  # object pairs come first: the answer is known
+                                same = state[p] != 0
+                                if same:
+                                    for t in range(K):
+                                        k = pair_kidx[p, t]
+                                        if k < 0:
+                                            break
+                                        if q[k] != ref[p, t]:
+                                            same = False
+                                            break
+                                lb = dref[p]
+                                if same:
+                                    pen = state[p] == 2
+                                else:
+                                    for t in range(K):
+                                        k = pair_kidx[p, t]
+                                        if k < 0:
+                                            break
+                                        lb -= abs(q[k] - ref[p, t]) * pair_kch[p, t]
+                                    pen = False
+                                    if state[p] == 0 or lb <= CLEAR:
+                                        if not exact:
+                                            _fk(fk_body, fk_dirty, body_parent, body_pos, body_quat, body_jnt,
+                                                jnt_type, jnt_axis, jnt_pos, jnt_qadr, qpos0, body_geom, geom_pos,
+                                                geom_quat, qpos, xpos, xquat, xmat, gxpos, gxmat, R)
+                                        g, h = pair_i[p, 0], pair_i[p, 1]
+                                        fresh = True
+                                        if state[p] == 1:
+                                            # the last exact distance less how far the geoms' points moved since
+                                            lb = dref[p] - _moved(g, ref_pose, p, 0, geom_vert_ptr, geom_vert, gxpos, gxmat)
+                                            if pair_i[p, 6]:
+                                                lb -= _moved(h, ref_pose, p, 12, geom_vert_ptr, geom_vert, gxpos, gxmat)
+                                            elif sep[p, 3] > -np.inf:
+                                                # h is static: the gap to the plane that bounds it along sep[p, :3]
+                                                lb2 = sep[p, 3] - _support(g, sep, p, geom_vert_ptr, geom_vert, gxpos, gxmat)
+                                                if lb2 > lb:
+                                                    lb = lb2
+                                            fresh = not lb > CLEAR
+                                        if fresh:
+                                            # ---- an exact answer for this pair
+                                            stats[n, 5] += 1
+                                            dx = gxpos[g, 0] - gxpos[h, 0]
+                                            dy = gxpos[g, 1] - gxpos[h, 1]
+                                            dz = gxpos[g, 2] - gxpos[h, 2]
+                                            cd = math.sqrt(dx * dx + dy * dy + dz * dz)
+                                            lb = cd - pair_f[p, 0]
+                                            sep[p, 3] = -np.inf
+                                            if cd > 1e-9:  # separating direction: from g's centre to h's
+                                                sep[p, 0], sep[p, 1], sep[p, 2] = -dx / cd, -dy / cd, -dz / cd
+                                                sep[p, 3] = 0.0
+                                            if lb <= CLEAR:
+                                                lb = _obb_gap(g, h, gxpos, gxmat, geom_aabb)
+                                            if lb <= CLEAR:
+                                                queries += 1
+                                                stats[n, 3] += 1
+                                                lb = call_geom_distance(dist_fn, M, D, g, h, DIST_CAP, fromto_addr)
+                                                ex = fromto[3] - fromto[0]
+                                                ey = fromto[4] - fromto[1]
+                                                ez = fromto[5] - fromto[2]
+                                                nr = math.sqrt(ex * ex + ey * ey + ez * ez)
+                                                if lb > CLEAR and lb < DIST_CAP and nr > 1e-9:
+                                                    # the witness direction (any direction gives a valid bound)
+                                                    sep[p, 0], sep[p, 1], sep[p, 2] = ex / nr, ey / nr, ez / nr
+                                                if lb < -CLEAR:
+                                                    pen = True
+                                                elif lb <= CLEAR:
+                                                    # within rounding of contact: the reference's collider
+                                                    if not exact:
+                                                        call_model_data(kin, M, D)
+                                                        exact = True
+                                                        fk_dirty[:] = False
+                                                    queries += 1
+                                                    stats[n, 4] += 1
+                                                    nc = call_collider(pair_fn[p], M, D, con_addr, pair_i[p, 2],
+                                                                       pair_i[p, 3], pair_f[p, 1])
+                                                    for c in range(nc):
+                                                        if con[c, 0] < 0:
+                                                            pen = True
+                                                            break
+                                                    lb = 0.0
+                                            if pen:
+                                                lb = -1.0
+                                            if (not pen and sep[p, 3] == 0.0 and not pair_i[p, 6]
+                                                    and geom_vert_ptr[h + 1] > geom_vert_ptr[h]):
+                                                # the plane through h's extreme point along -sep: h lies beyond it
+                                                sep[p, 3] = -_support_neg(h, sep, p, geom_vert_ptr, geom_vert, gxpos, gxmat)
+                                            else:
+                                                sep[p, 3] = -np.inf
+                                            dref[p] = lb
+                                            state[p] = 2 if pen else 1
+                                            for t in range(K):
+                                                k = pair_kidx[p, t]
+                                                if k < 0:
+                                                    break
+                                                ref[p, t] = q[k]
+                                            for t in range(3):
+                                                ref_pose[p, t] = gxpos[g, t]
+                                                ref_pose[p, 12 + t] = gxpos[h, t]
+                                            for t in range(9):
+                                                ref_pose[p, 3 + t] = gxmat[g, t]
+                                                ref_pose[p, 15 + t] = gxmat[h, t]
+                                if pen:
+                                    hit = True
+                                    if pair_i[p, 4] == 1:
+                                        hit_link[pair_i[p, 5]] = True
+                                elif pair_f[p, 2] > 0:
+                                    x = (lb - CLEAR) / pair_f[p, 2]
+                                    if x < lbmin:
+                                        lbmin = x
+                            if not hit:
+                                # every pair stays clear while each of its joints takes < lbmin steps
+                                if lbmin > 1e9:
+                                    free_until[a] = tick + (1 << 40)
+                                else:
+                                    free = int(math.floor(lbmin)) - 2
+                                    if free >= 1:
+                                        free_until[a] = tick + free
+                        if hit:
+                            q[j] = old
+                            qpos[qadr[j]] = old
+                            exact = False
+                            for t in range(joint_fk_ptr[j], joint_fk_ptr[j + 1]):
+                                fk_dirty[joint_fk[t]] = True
+                        else:
+                            moved = True
+                    if not moved:
+                        done[a] = True
+                        active -= 1
+            total += iterations
+            if iterations <= 2 or rounds >= max_rounds:
+                break
+        for j in range(nJ):
+            q_out[n, j] = q[j]
+        # ---- contacts of the links whose last step hit, as `HandScene.contacts_of_links`
+        call_model_data(kin, M, D)
+        exact = True
+        fk_dirty[:] = False
+        for L in range(nL):
+            if not hit_link[L]:
+                continue
+            found = False
+            touching = False
+            best = 0.0
+            for t in range(link_geom_ptr[L], link_geom_ptr[L + 1]):
+                g = link_geom[t]
+                for u in range(object_geoms.shape[0]):
+                    h = object_geoms[u]
+                    dx = gxpos[g, 0] - gxpos[h, 0]
+                    dy = gxpos[g, 1] - gxpos[h, 1]
+                    dz = gxpos[g, 2] - gxpos[h, 2]
+                    if math.sqrt(dx * dx + dy * dy + dz * dz) - geom_rbound[g] - geom_rbound[h] > contact_distance + 1e-6:
+                        continue  # mj_geomDistance would answer `contact_distance`
+                    queries += 1
+                    dist = call_geom_distance(dist_fn, M, D, g, h, contact_distance, fromto_addr)
+                    if dist >= contact_distance or (found and not dist < best):
+                        continue
+                    found = True
+                    best = dist
+                    ex = fromto[3] - fromto[0]
+                    ey = fromto[4] - fromto[1]
+                    ez = fromto[5] - fromto[2]
+                    nr = math.sqrt(ex * ex + ey * ey + ez * ez)
+                    cpoint[n, L, 0], cpoint[n, L, 1], cpoint[n, L, 2] = fromto[3], fromto[4], fromto[5]
+                    cdist[n, L] = dist
+                    touching = not (dist > 1e-6 and nr > 1e-9)
+                    if not touching:
+                        cnormal[n, L, 0], cnormal[n, L, 1], cnormal[n, L, 2] = ex / nr, ey / nr, ez / nr
+            if found:
+                touch[n, L] = True
+                if touching:
+                    need_py[n] = True  # its normal is MuJoCo's contact frame: the reference computes it
+        for L in range(nL):
+            hit_out[n, L] = hit_link[L]
+        stats[n, 0] = total
+        stats[n, 1] = rounds
+        stats[n, 2] = queries

@@ -1,0 +1,179 @@
+"""The evaluation engine against its reference (the naive Simox loop), on every shipped hand.
+
+As MJX tests itself against MuJoCo: the same recorded cases through both, compared per case and per
+field. Joints, touching links and initial-collision flags must be identical; contact points come
+from the same `mj_geomDistance` calls on the same poses and must be identical too; normals are
+normalised by the kernel (its own square root) and may differ by rounding (`_NORMAL_TOL`).
+"""
+
+import warnings
+
+import mujoco
+import numpy as np
+import pytest
+import trimesh
+
+from graspbench import paths
+from graspbench.evaluation import GraspScorer, evaluate_robustness
+from graspbench.hands import load_hand
+from graspbench.sim import HandScene, close_hand, primitive_object
+from graspbench.sim.approach import surface_approach
+from graspbench.sim.engine import ClosingEngine, EngineFallbackWarning, EngineUnsupported
+from graspbench.sim.scene import convex_parts_object
+
+_NORMAL_TOL = 1e-14  # unit normals: the kernel's sqrt vs numpy's norm, a few ulps
+_POINT_TOL = 0.0  # contact points: the same mj_geomDistance call on the same poses
+_FK_TOL = 1e-12  # m: the kernel's forward kinematics vs mj_kinematics (rounding of the same formulas)
+
+HANDS = sorted(p.name for p in paths.hands_dir().iterdir() if (p / "hand.toml").is_file())
+
+
+def _objects():
+    sphere = trimesh.creation.icosphere(subdivisions=2, radius=0.035)
+    box = trimesh.creation.box(extents=[0.06, 0.05, 0.12])
+    handle = trimesh.creation.box(extents=[0.025, 0.025, 0.25])
+    head = trimesh.creation.box(extents=[0.12, 0.03, 0.03])
+    head.apply_translation([0.02, 0, 0.125])
+    cyl = trimesh.creation.cylinder(radius=0.03, height=0.1, sections=24)
+    return {"sphere_mesh": [sphere], "box_mesh": [box], "hammer": [handle, head], "cylinder": [cyl]}
+
+
+OBJECTS = _objects()
+
+
+def _approaches(scene, parts, n, seed):
+    whole = trimesh.util.concatenate(parts)
+    rng = np.random.default_rng(seed)
+    poses = []
+    while len(poses) < n:
+        pts, faces = trimesh.sample.sample_surface(whole, 1, seed=int(rng.integers(2**31)))
+        T, _ = surface_approach(scene, pts[0], whole.face_normals[faces[0]], rng.uniform(0, 2 * np.pi))
+        if T is not None:
+            poses.append(T)
+    return np.array(poses)
+
+
+def _assert_same(engine_result, naive, where: str):
+    assert engine_result.initial_collision == naive.initial_collision, where
+    assert engine_result.colliding_links == naive.colliding_links, where
+    np.testing.assert_array_equal(engine_result.q, naive.q, err_msg=f"{where}: q")
+    assert engine_result.touching_links == naive.touching_links, (
+        f"{where}: {sorted(engine_result.touching_links ^ naive.touching_links)}")
+    for a, b in zip(engine_result.contacts, naive.contacts):
+        assert a.link == b.link and a.actor == b.actor, where
+        np.testing.assert_allclose(a.point, b.point, rtol=0, atol=_POINT_TOL, err_msg=f"{where}: {a.link}.point")
+        np.testing.assert_allclose(a.normal, b.normal, rtol=0, atol=_NORMAL_TOL, err_msg=f"{where}: {a.link}.normal")
+        assert a.distance == b.distance, f"{where}: {a.link}.distance"
+
+
+@pytest.mark.parametrize("hand_name", HANDS)
+def test_kernel_kinematics_matches_mujoco(hand_name):
+    from graspbench.sim.kernel import _fk
+
+    hand = load_hand(hand_name)
+    scene = HandScene(hand, primitive_object("sphere", [0.03]))
+    eng = ClosingEngine.of(scene)
+    m, d = scene.model, scene.data
+    rng = np.random.default_rng(1)
+    for _ in range(10):
+        q = eng.lo_raw + rng.uniform(size=len(eng.lo_raw)) * (eng.hi_raw - eng.lo_raw)
+        scene.set_gcp_pose(np.eye(4))
+        scene.set_joints(np.zeros(len(q)))
+        mujoco.mj_kinematics(m, d)
+        scene.set_joints(q)
+        dirty = np.ones(len(eng.fk_body), dtype=bool)
+        _fk(eng.fk_body, dirty, eng.body_parent, eng.body_pos, eng.body_quat, eng.body_jnt, eng.jnt_type,
+            eng.jnt_axis, eng.jnt_pos, eng.jnt_qadr, eng.qpos0, eng.body_geom, eng.geom_pos, eng.geom_quat,
+            d.qpos, d.xpos, d.xquat, d.xmat, d.geom_xpos, d.geom_xmat, np.empty(18))
+        own_pos, own_mat = d.geom_xpos.copy(), d.geom_xmat.copy()
+        mujoco.mj_kinematics(m, d)
+        np.testing.assert_allclose(own_pos, d.geom_xpos, rtol=0, atol=_FK_TOL)
+        np.testing.assert_allclose(own_mat, d.geom_xmat, rtol=0, atol=_FK_TOL)
+
+
+@pytest.mark.parametrize("obj", sorted(OBJECTS))
+@pytest.mark.parametrize("hand_name", HANDS)
+def test_engine_equals_reference(hand_name, obj):
+    """Random surface-normal approaches (the planner's poses), engine batch vs the naive loop."""
+    hand = load_hand(hand_name)
+    scene = HandScene(hand, convex_parts_object(obj, OBJECTS[obj]))
+    poses = _approaches(scene, OBJECTS[obj], 12, seed=hash(obj) % 1000)
+    # include poses that start in collision: the hand's base (its palm) moved to the object's centre
+    pushed = poses[:3].copy()
+    gcp_in_base = hand.site_pose_in_base(hand.gcp_site)[:3, 3]
+    pushed[:, :3, 3] = trimesh.util.concatenate(OBJECTS[obj]).centroid + pushed[:, :3, :3] @ gcp_in_base
+    poses = np.concatenate([poses, pushed])
+    eng = ClosingEngine.of(scene)
+    batch = eng.close(poses, hand.preshape_vector(None))
+    for i, T in enumerate(poses):
+        scene.set_gcp_pose(T)
+        naive = close_hand(scene, method="naive")
+        _assert_same(eng.result(batch, i), naive, f"{hand_name}/{obj}#{i}")
+        scene.set_gcp_pose(T)
+        _assert_same(close_hand(scene), naive, f"{hand_name}/{obj}#{i} (close_hand)")
+    assert batch.initial_collision[-3:].any(), "the pushed poses should include an initial collision"
+
+
+def test_engine_equals_reference_on_the_ball_and_in_free_space():
+    hand = load_hand("armar3_right")
+    for obj in (primitive_object("sphere", [0.035], name="ball"), None):
+        scene = HandScene(hand, obj)
+        for preshape in [None, *hand.preshapes]:
+            scene.set_base_pose(_translation(-np.array(hand.power_grasp_center)))
+            naive = close_hand(scene, preshape, method="naive")
+            scene.set_base_pose(_translation(-np.array(hand.power_grasp_center)))
+            _assert_same(close_hand(scene, preshape), naive, f"ball={obj is not None} {preshape}")
+
+
+def _translation(t):
+    T = np.eye(4)
+    T[:3, 3] = t
+    return T
+
+
+def test_robustness_engine_equals_reference():
+    hand = load_hand("armar3_right")
+    parts = OBJECTS["box_mesh"]
+    scene = HandScene(hand, convex_parts_object("box", parts))
+    whole = trimesh.util.concatenate(parts)
+    scorer = GraspScorer("simox", whole.vertices, whole.faces)
+    poses = _approaches(scene, parts, 3, seed=7)
+    for T in poses:
+        fast = evaluate_robustness(scene, scorer, T, n=30, seed=3)
+        ref = evaluate_robustness(scene, scorer, T, n=30, seed=3, method="naive")
+        assert fast.to_dict() == ref.to_dict()
+
+
+def test_unsupported_scene_warns_and_uses_the_reference():
+    """A scene outside the engine's contract (here: MuJoCo's contact override, which changes every
+    pair's margin): the engine declines with a reason, `close_hand` warns once per scene and returns
+    the reference's result."""
+    hand = load_hand("armar3_right")
+    scene = HandScene(hand, primitive_object("sphere", [0.035], name="ball"))
+    scene.model.opt.enableflags |= mujoco.mjtEnableBit.mjENBL_OVERRIDE
+    with pytest.raises(EngineUnsupported, match="override"):
+        ClosingEngine.of(scene)
+    T = _translation(-np.array(hand.power_grasp_center))
+    scene.set_base_pose(T)
+    with pytest.warns(EngineFallbackWarning, match="armar3_right.*override"):
+        r = close_hand(scene)
+    scene.set_base_pose(T)
+    _assert_same(r, close_hand(scene, method="naive"), "override")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        scene.set_base_pose(T)
+        close_hand(scene)  # one warning per scene
+
+
+def test_batch_contract_shapes():
+    hand = load_hand("armar3_right")
+    scene = HandScene(hand, convex_parts_object("hammer", OBJECTS["hammer"]))
+    poses = _approaches(scene, OBJECTS["hammer"], 5, seed=2)
+    eng = ClosingEngine.of(scene)
+    b = eng.close(poses)
+    n, nj, nl = len(poses), len(hand.joints), len(eng.links)
+    assert b.q.shape == (n, nj) and b.initial_collision.shape == (n,)
+    assert b.touching.shape == b.hit.shape == (n, nl) and b.contact_point.shape == (n, nl, 3)
+    assert b.colliding.shape == (n, len(eng.hand_links))
+    assert (b.touching <= b.hit).all()
+    np.testing.assert_allclose(np.linalg.norm(b.contact_normal[b.touching], axis=1), 1.0, atol=1e-12)
