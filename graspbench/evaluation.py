@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from graspbench.quality.minnorm import hull_distance_decide
 from graspbench.quality import (
     GraspEvaluator,
     ObjectWrenchSpace,
@@ -78,8 +79,13 @@ class GraspScorer:
         hull test only where the origin sits within 1e-4 of a sharp vertex."""
         if not contacts:
             return False
-        P = np.array([c.point for c in contacts])
-        N = np.array([c.normal for c in contacts])
+        return self.force_closure_points(np.array([c.point for c in contacts]), np.array([c.normal for c in contacts]))
+
+    def force_closure_points(self, P: np.ndarray, N: np.ndarray) -> bool:
+        """`force_closure` of contacts given as arrays: `P (k, 3)` points, m, object frame; `N (k, 3)`
+        unit inward normals (in the order `ClosingResult.contacts` lists them: by link name)."""
+        if len(P) == 0:
+            return False
         p = self.protocol
         if p.measure == "simox":
             W = simox_contact_wrenches(P, N, self._simox_centre, self._simox_extent, None, p.mu, p.cone_edges,
@@ -92,15 +98,26 @@ def simox_force_closure(W: np.ndarray, slack: float = SIMOX_FC_SLACK) -> bool:
     """Simox's force-closure flag without its hull: distance(origin, conv(W)) <= `slack`.
 
     `W: (m, 6) float64` Simox wrenches. Needs at least 4 rows (Simox's hull needs 4 points). The
-    min-norm point of conv(W) comes from NNLS on `[Wᵀ; ρ·1ᵀ] λ = [0; ρ]` (ρ large enforces Σλ = 1)."""
-    from scipy.optimize import nnls
-
+    min-norm point of conv(W) comes from NNLS on `[Wᵀ; ρ·1ᵀ] λ = [0; ρ]` (ρ large enforces Σλ = 1);
+    before it, `hull_distance_decide` answers where certified bounds settle the comparison (they
+    never change the decision: tests/test_quality.py)."""
     W = np.asarray(W, dtype=np.float64)
     W = W[np.any(W != 0.0, axis=1)]
     if len(W) < 4:
         return False
     if is_force_closure(W):  # strictly inside (the common case, ~40 µs): Simox says yes too
         return True
+    decided = hull_distance_decide(W, slack)  # certified bounds settle most of the rest in µs
+    if decided >= 0:
+        return bool(decided)
+    return simox_force_closure_nnls(W, slack)
+
+
+def simox_force_closure_nnls(W: np.ndarray, slack: float = SIMOX_FC_SLACK) -> bool:
+    """The exact decision of `simox_force_closure` by NNLS alone (the reference of its shortcuts).
+    `W: (m, 6) float64` Simox wrenches without zero rows, m >= 4."""
+    from scipy.optimize import nnls
+
     rho = 1e3 * max(1.0, float(np.abs(W).max()))
     A = np.vstack([W.T, np.full((1, len(W)), rho)])
     b = np.zeros(7)
@@ -159,7 +176,7 @@ class GraspEvaluation:
 
 
 def evaluate_grasp(scene: HandScene, scorer: GraspScorer, T_obj_gcp, preshape: str | None = None,
-                   *, method: str = "fast") -> GraspEvaluation:
+                   *, method: str = "engine") -> GraspEvaluation:
     """Close the hand at GCP pose `T_obj_gcp` `(4, 4)` (object frame) from `preshape` and score it."""
     scene.set_gcp_pose(np.asarray(T_obj_gcp, dtype=np.float64))
     closing = close_hand(scene, preshape, method=method)
@@ -201,7 +218,7 @@ class RobustnessResult:
 
 def evaluate_robustness(scene: HandScene, scorer: GraspScorer, T_obj_gcp, preshape: str | None = None, *,
                         n: int | None = None, seed: int | np.random.SeedSequence = 0,
-                        nominal: GraspEvaluation | None = None, method: str = "fast") -> RobustnessResult:
+                        nominal: GraspEvaluation | None = None, method: str = "engine") -> RobustnessResult:
     """Force-closure rate of a grasp under object pose error (Simox `GraspEvaluationPoseUncertainty`).
 
     The perturbation centre is the mean of the nominal contact points; each sample moves the object
@@ -223,13 +240,28 @@ def evaluate_robustness(scene: HandScene, scorer: GraspScorer, T_obj_gcp, presha
     fc = np.zeros(n, dtype=bool)
     quality = np.zeros(n)
     collision = np.zeros(n, dtype=bool)
-    for i in range(n):
-        scene.set_gcp_pose(invert(P[i]) @ T)
-        closing = close_hand(scene, preshape, method=method)
-        if closing.initial_collision:
-            collision[i] = True
-            continue
-        fc[i] = scorer.force_closure(closing.contacts)
+    poses = [invert(P[i]) @ T for i in range(n)]
+    engine = None
+    if method != "naive":
+        from graspbench.sim.engine import engine_or_none
+
+        engine = engine_or_none(scene)
+    if engine is not None:  # all displaced closings in one call of the engine
+        batch = engine.close(np.array(poses).reshape(-1, 4, 4), scene.hand.preshape_vector(preshape))
+        collision[:] = batch.initial_collision
+        order = engine.links_by_name
+        touching, points, normals = batch.touching[:, order], batch.contact_point[:, order], batch.contact_normal[:, order]
+        for i in np.flatnonzero(~collision):
+            k = touching[i]
+            fc[i] = scorer.force_closure_points(points[i, k], normals[i, k])
+    else:
+        for i in range(n):
+            scene.set_gcp_pose(poses[i])
+            closing = close_hand(scene, preshape, method=method)
+            if closing.initial_collision:
+                collision[i] = True
+                continue
+            fc[i] = scorer.force_closure(closing.contacts)
     s = summarize_robustness(fc, quality, collision)
     return RobustnessResult(s.num_poses_tested, s.num_valid_poses, s.num_col_poses, s.num_force_closure_poses,
                             s.force_closure_rate_col, s.force_closure_rate, p.to_dict(), seed_value)

@@ -78,7 +78,8 @@ class PlannerConfig:
       pose_preshape_tcp: with a preshape that names a TCP site, put that site on the surface point
         instead of the GCP (Simox does; the GCP pose is stored either way).
       retreat_step, max_retreat: the retreat grid and its limit (Simox: 1 mm, 1000 steps).
-      closing_method: `close_hand` method ("naive" = Simox's stepping, "fast").
+      closing_method: `close_hand` method ("engine", the compiled evaluation engine, or "naive",
+        Simox's stepping: the same grasps, so it is not part of what a resumed database must match).
       contact_distance: distance (m) within which a link whose last step hit counts as a contact.
       palm_contacts, palm_contact_distance: add static-link contacts within this distance (3 mm), as
         Simox's planner does ("simox" preset). Off by default: `evaluate_grasp` and the robustness
@@ -103,7 +104,7 @@ class PlannerConfig:
     pose_preshape_tcp: bool = True
     retreat_step: float = 0.001
     max_retreat: float = 1.0
-    closing_method: str = "naive"
+    closing_method: str = "engine"
     contact_distance: float = 0.01
     palm_contacts: bool = False
     palm_contact_distance: float = 0.003
@@ -121,10 +122,12 @@ class PlannerConfig:
     checkpoint_every: int = 50
     checkpoint_seconds: float = 10.0
 
-    _CHOICES = {"sampling": ("area", "simox"), "roll": ("uniform", "simox"), "closing_method": ("naive", "fast"),
+    _CHOICES = {"sampling": ("area", "simox"), "roll": ("uniform", "simox"), "closing_method": ("engine", "fast", "naive"),
                 "low_contact_direction": ("away", "closer")}
+    # Fields that do not decide which grasps an attempt yields (`closing_method`: the engine and the
+    # reference loop close identically, tests/test_engine.py).
     BUDGET_FIELDS = ("name", "grasps", "max_attempts", "timeout", "give_up_after", "checkpoint_every",
-                     "checkpoint_seconds")
+                     "checkpoint_seconds", "closing_method")
 
     def __post_init__(self):
         for key, allowed in self._CHOICES.items():
@@ -426,7 +429,8 @@ _MAX_PLANNERS = 3
 
 def _planner(hand: str, obj: str, config_dict: dict[str, Any]) -> GraspPlanner:
     """A cached planner of this process (workers rebuild scenes from names: MuJoCo does not pickle)."""
-    key = (hand, obj, json.dumps(PlannerConfig.from_dict(config_dict).behaviour(), sort_keys=True))
+    config = PlannerConfig.from_dict(config_dict)
+    key = (hand, obj, json.dumps(config.behaviour(), sort_keys=True), config.closing_method)
     if key in _PLANNERS:
         _PLANNERS.move_to_end(key)
         return _PLANNERS[key]
