@@ -1,11 +1,14 @@
-"""Closing speed: fast (conservative advancement + batched checks) vs naive Simox stepping.
+"""Closing speed: the evaluation engine vs the naive Simox loop (its reference), in the same run.
 
-For the ARMAR-III hand on a sphere, a box and a non-convex two-part hammer: random surface-normal
-approach poses (area-uniform point, random roll, retreat until free), each closed by both methods in
-the same run. Prints mean time per closing, the ratio, and the agreement (same touching links; largest
-joint difference). Writes results/benchmarks/closing.json.
+For the ARMAR-III hand on a sphere, a box, a non-convex two-part hammer and the shipped YCB mug
+(its coacd hulls: many geoms): random surface-normal approach poses (area-uniform point, random
+roll, retreat until free), each closed by the naive loop one pose at a time, by `close_hand` with
+the engine (one pose per call, as the planner calls it) and by one call of the engine's batch
+contract over all poses (as robustness calls it). Prints the time per closing, the ratios, and the
+agreement with the reference (identical joints; same touching links; largest contact point and
+normal difference). Writes results/benchmarks/closing.json.
 
-    python benchmarks/bench_closing.py [--poses 200] [--seed 0]
+    python benchmarks/bench_closing.py [--poses 200] [--seed 0] [--no-mug]
 """
 
 from __future__ import annotations
@@ -22,69 +25,92 @@ from graspbench.hands import load_hand
 from graspbench.io import atomic_write_json
 from graspbench.sim import HandScene, close_hand
 from graspbench.sim.approach import surface_approach
+from graspbench.sim.engine import ClosingEngine
+from graspbench.sim.scene import convex_parts_object
 
 
-def mesh_object(name: str, parts: list[trimesh.Trimesh]):
-    """An object model whose collision geometry is the given convex parts (mesh geoms)."""
-    from dm_control import mjcf
-
-    root = mjcf.RootElement(model=name)
-    body = root.worldbody.add("body", name="object")
-    for i, part in enumerate(parts):
-        root.asset.add("mesh", name=f"part{i}", vertex=part.vertices.ravel().tolist(), face=part.faces.ravel().tolist())
-        body.add("geom", name=f"hull{i}", type="mesh", mesh=f"part{i}", contype=1, conaffinity=1, group=3)
-    return root
-
-
-def objects():
+def objects(mug: bool = True):
+    """`{name: (object model, surface mesh to sample approaches on)}`."""
     sphere = trimesh.creation.icosphere(subdivisions=3, radius=0.035)
     box = trimesh.creation.box(extents=[0.06, 0.05, 0.12])
     handle = trimesh.creation.box(extents=[0.025, 0.025, 0.25])
     head = trimesh.creation.box(extents=[0.12, 0.03, 0.03])
     head.apply_translation([0.02, 0, 0.125])
-    return {"sphere_70mm": [sphere], "box_60x50x120mm": [box], "hammer_two_part": [handle, head]}
+    out = {name: (convex_parts_object(name, parts), trimesh.util.concatenate(parts))
+           for name, parts in {"sphere_70mm": [sphere], "box_60x50x120mm": [box],
+                               "hammer_two_part": [handle, head]}.items()}
+    if mug:
+        from graspbench.objects import load_object
+
+        asset = load_object("mug")
+        out[f"ycb_mug_{len(asset.hulls)}_hulls"] = (asset.mjcf_model(), asset.mesh)
+    return out
+
+
+def _agreement(a, b) -> tuple[bool, float, float]:
+    same = (a.touching_links == b.touching_links and a.initial_collision == b.initial_collision
+            and bool(np.array_equal(a.q, b.q)))
+    dp = max([float(np.abs(x.point - y.point).max()) for x, y in zip(a.contacts, b.contacts)], default=0.0)
+    dn = max([float(np.abs(x.normal - y.normal).max()) for x, y in zip(a.contacts, b.contacts)], default=0.0)
+    return same, dp, dn
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--poses", type=int, default=200)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--no-mug", action="store_true", help="skip the YCB mug (needs its convex decomposition)")
     args = ap.parse_args()
     hand = load_hand("armar3_right")
     rows, out = [], {"hand": hand.name, "poses_per_object": args.poses, "seed": args.seed,
                      "machine": platform.processor() or platform.machine(), "objects": {}}
-    for oi, (name, parts) in enumerate(objects().items()):
-        scene = HandScene(hand, mesh_object(name, parts))
-        whole = trimesh.util.concatenate(parts)
+    for oi, (name, (model, surface)) in enumerate(objects(not args.no_mug).items()):
+        scene = HandScene(hand, model)
         rng = np.random.default_rng([args.seed, oi])
         poses = []
         while len(poses) < args.poses:
-            pts, faces = trimesh.sample.sample_surface(whole, 1, seed=int(rng.integers(2**31)))
-            T, _ = surface_approach(scene, pts[0], whole.face_normals[faces[0]], rng.uniform(0, 2 * np.pi))
+            pts, faces = trimesh.sample.sample_surface(surface, 1, seed=int(rng.integers(2**31)))
+            T, _ = surface_approach(scene, pts[0], surface.face_normals[faces[0]], rng.uniform(0, 2 * np.pi))
             if T is not None:
                 poses.append(T)
+        poses = np.array(poses)
+        engine = ClosingEngine.of(scene)
+        engine.close(poses[:2])  # compile (or load the cached kernel) outside the timing
         res = {}
-        for method in ("naive", "fast"):
+        for method in ("naive", "engine"):
             results, t0 = [], time.perf_counter()
             for T in poses:
                 scene.set_gcp_pose(T)
                 results.append(close_hand(scene, method=method))
             res[method] = (time.perf_counter() - t0) / len(poses), results
-        same = np.mean([a.touching_links == b.touching_links for a, b in zip(res["fast"][1], res["naive"][1])])
-        dq = max(float(np.abs(a.q - b.q).max()) for a, b in zip(res["fast"][1], res["naive"][1]))
-        checks = {m: float(np.mean([r.collision_checks for r in res[m][1]])) for m in res}
-        entry = {"naive_ms": res["naive"][0] * 1e3, "fast_ms": res["fast"][0] * 1e3,
-                 "speedup": res["naive"][0] / res["fast"][0], "same_touching_links": float(same),
-                 "max_joint_diff_rad": dq, "checks_naive": checks["naive"], "checks_fast": checks["fast"],
-                 "mean_contacts": float(np.mean([len(r.contacts) for r in res["fast"][1]]))}
+        t0 = time.perf_counter()
+        batch = engine.close(poses)
+        t_batch = (time.perf_counter() - t0) / len(poses)
+        batch_results = [engine.result(batch, i) for i in range(len(poses))]
+        agree = [_agreement(a, b) for a, b in zip(res["engine"][1], res["naive"][1])]
+        agree_b = [_agreement(a, b) for a, b in zip(batch_results, res["naive"][1])]
+        checks_naive = float(np.mean([r.collision_checks for r in res["naive"][1]]))
+        entry = {"naive_ms": res["naive"][0] * 1e3, "engine_single_ms": res["engine"][0] * 1e3,
+                 "engine_batch_ms": t_batch * 1e3,
+                 "speedup_single": res["naive"][0] / res["engine"][0], "speedup_batch": res["naive"][0] / t_batch,
+                 "identical_single": float(np.mean([a[0] for a in agree])),
+                 "identical_batch": float(np.mean([a[0] for a in agree_b])),
+                 "max_point_diff_m": max(max(a[1] for a in agree), max(a[1] for a in agree_b)),
+                 "max_normal_diff": max(max(a[2] for a in agree), max(a[2] for a in agree_b)),
+                 "naive_collision_checks": checks_naive,
+                 "engine_mujoco_queries": float(batch.queries.mean()),
+                 "object_geoms": int(len(scene.object_geoms)),
+                 "mean_contacts": float(np.mean([len(r.contacts) for r in res["naive"][1]]))}
         out["objects"][name] = entry
         rows.append((name, entry))
     print(f"closing benchmark: {hand.name}, {args.poses} random approach poses per object, seed {args.seed}")
-    print(f"{'object':<18}{'naive ms':>10}{'fast ms':>10}{'speed-up':>10}{'same links':>12}{'max dq':>9}"
-          f"{'checks n/f':>14}{'contacts':>10}")
+    print(f"{'object':<24}{'naive ms':>9}{'single ms':>10}{'batch ms':>9}{'x single':>9}{'x batch':>8}"
+          f"{'identical':>10}{'max dp':>8}{'max dn':>9}{'checks/queries':>16}")
     for name, e in rows:
-        print(f"{name:<18}{e['naive_ms']:>10.2f}{e['fast_ms']:>10.2f}{e['speedup']:>9.1f}x{e['same_touching_links']*100:>11.1f}%"
-              f"{e['max_joint_diff_rad']:>9.3f}{e['checks_naive']:>8.0f}/{e['checks_fast']:<5.0f}{e['mean_contacts']:>10.1f}")
+        print(f"{name:<24}{e['naive_ms']:>9.2f}{e['engine_single_ms']:>10.3f}{e['engine_batch_ms']:>9.3f}"
+              f"{e['speedup_single']:>8.1f}x{e['speedup_batch']:>7.1f}x"
+              f"{min(e['identical_single'], e['identical_batch']) * 100:>9.1f}%{e['max_point_diff_m']:>8.0e}"
+              f"{e['max_normal_diff']:>9.0e}{e['naive_collision_checks']:>9.0f}/{e['engine_mujoco_queries']:<6.0f}")
     path = atomic_write_json(paths.results_dir() / "benchmarks" / "closing.json", out)
     print(f"wrote {path}")
 
