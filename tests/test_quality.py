@@ -632,3 +632,26 @@ def test_quality_package_does_not_import_mujoco():
 
     code = "import sys, graspbench.quality; sys.exit(int('mujoco' in sys.modules))"
     assert subprocess.run([sys.executable, "-c", code]).returncode == 0
+
+
+def test_certified_hull_distance_bounds_never_change_the_decision():
+    """`hull_distance_decide` (Gilbert's algorithm with certified bounds) answers only where a
+    bound settles distance(origin, hull) <= threshold; on 3000 random sets placed around the
+    threshold every answer equals the exact NNLS decision, and most sets are answered."""
+    from graspbench.evaluation import simox_force_closure_nnls
+    from graspbench.quality.minnorm import hull_distance_decide
+
+    rng = np.random.default_rng(5)
+    decided = 0
+    for k in range(3000):
+        m = int(rng.integers(4, 40))
+        W = rng.normal(size=(m, 6))
+        # shift the set so the origin lies near its hull boundary: distances ~ 0 .. 2e-4
+        centre = W.mean(axis=0)
+        W = W - centre + rng.normal(size=6) * rng.choice([1e-5, 1e-4, 1e-3, 1.0])
+        threshold = 1e-4
+        got = hull_distance_decide(W, threshold)
+        if got >= 0:
+            decided += 1
+            assert bool(got) == simox_force_closure_nnls(W, threshold), f"set {k}"
+    assert decided > 1500
