@@ -183,5 +183,19 @@ def run_available_stages(task: str = "table1-quick", method: str = "dcnn", worke
         _log(f"[{i}/{len(stages)}] {stage} ...")
         summary = runners[stage]()
         _log(f"[{i}/{len(stages)}] {stage}: done in {time.perf_counter() - t:.1f} s — {summary}")
+    _log(f"site: {refresh_site()}")
     _log(f"finished {len(stages)} stage(s) in {time.perf_counter() - t0:.1f} s")
     return 0
+
+
+def refresh_site() -> str:
+    """Rebuild results/site/ (the browsable report) after a run; a failure is reported, never fatal:
+    the run's tables are already written."""
+    try:
+        from graspbench.site import build_site
+
+        r = build_site()
+    except Exception as exc:
+        return f"not rebuilt ({type(exc).__name__}: {exc}); run `python -m graspbench report`"
+    broken = f", {len(r.broken)} broken result folder(s) listed" if r.broken else ""
+    return f"{r.path} ({len(r.runs)} runs{broken})"

@@ -1,0 +1,611 @@
+"""The browsable benchmark report: a static HTML site built from the results folder.
+
+`build_site()` reads every `results/<task>/<method>/` folder (table1.json, samples.csv, examples.png,
+provenance.json, robustness_curve.json where present) and writes `results/site/`: plain HTML, one CSS
+file, one small script (click-to-sort tables) and images — no server, nothing fetched from the internet,
+it opens from the file system. Pages:
+
+* `index.html` — the leaderboard (every run, the paper's row marked, sortable by column), the protocol
+  comparison (both force-closure denominators, the quality protocol of each run), the robustness curves
+  that exist, and the result folders that could not be read, each with its reason;
+* `runs/<task>--<hand>--<method>.html` — per-object Table I beside the paper's values, per-object bar
+  charts with 95% CIs, both denominators per object, the robustness curve, the example grid, provenance.
+
+A folder whose table1.json is missing or corrupt is listed as broken and everything else still builds.
+The output depends only on the results (no dates of its own), so rebuilding unchanged results changes
+no file. Nothing here prints; the CLI does.
+"""
+
+from __future__ import annotations
+
+import csv
+import html
+import json
+import math
+import shutil
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from graspbench.report import COLUMNS, PAPER_KEYS, PAPER_MEAN, read_table
+
+SKIP_FOLDERS = ("benchmarks", "site")
+COPIED_FILES = ("table1.json", "table1.csv", "provenance.json", "robustness_curve.json")
+EXAMPLES_WIDTH = 1000  # px: the example grid is resized to this width (JPEG) to keep the site small
+
+# A dozen lines of plain JavaScript instead of a vendored library: the only behaviour needed is
+# "click a header, sort the rows by that column" (numbers by their data-v value, empty cells last).
+SORT_JS = """\
+// Click a column header of a table.sortable to sort its rows (again: reverse). Cells sort by their
+// data-v attribute (a number; "" = no value, always last), else by their text.
+document.querySelectorAll("table.sortable").forEach(function (table) {
+  var heads = table.tHead.rows[0].cells;
+  Array.prototype.forEach.call(heads, function (th, col) {
+    th.addEventListener("click", function () {
+      var asc = th.getAttribute("aria-sort") !== "ascending";
+      Array.prototype.forEach.call(heads, function (h) { h.removeAttribute("aria-sort"); });
+      th.setAttribute("aria-sort", asc ? "ascending" : "descending");
+      var key = function (row) {
+        var c = row.cells[col], v = c.getAttribute("data-v");
+        return v === null ? c.textContent.trim().toLowerCase() : (v === "" ? null : parseFloat(v));
+      };
+      var body = table.tBodies[0];
+      Array.prototype.slice.call(body.rows).sort(function (a, b) {
+        var x = key(a), y = key(b);
+        if (x === null || y === null) { return x === y ? 0 : (x === null ? 1 : -1); }
+        var r = (typeof x === "number" && typeof y === "number") ? x - y : String(x).localeCompare(String(y));
+        return asc ? r : -r;
+      }).forEach(function (row) { body.appendChild(row); });
+    });
+  });
+});
+"""
+
+CSS = """\
+body { font-family: system-ui, -apple-system, "Segoe UI", sans-serif; margin: 0 auto; max-width: 1400px;
+       padding: 0 1.2em 3em; color: #1d2125; line-height: 1.45; }
+header { border-bottom: 2px solid #2f6f9f; margin-bottom: 1em; }
+h1 { font-size: 1.5em; margin: 0.6em 0 0.2em; } h2 { font-size: 1.2em; margin-top: 1.8em; color: #2f6f9f; }
+nav a { margin-right: 1em; }
+table { border-collapse: collapse; font-size: 0.85em; margin: 0.6em 0; }
+th, td { border: 1px solid #d5dbe0; padding: 0.25em 0.5em; text-align: right; white-space: nowrap; }
+th { background: #eef3f7; text-align: left; } td.l { text-align: left; }
+div.wide { overflow-x: auto; }
+tfoot td { font-weight: 600; border-top: 2px solid #9aa7b1; }
+table.sortable th { cursor: pointer; user-select: none; }
+table.sortable th::after { content: " \\2195"; color: #9aa7b1; font-size: 0.8em; }
+table.sortable th[aria-sort="ascending"]::after { content: " \\2191"; color: #1d2125; }
+table.sortable th[aria-sort="descending"]::after { content: " \\2193"; color: #1d2125; }
+tr.paper td { background: #fff6d6; font-style: italic; }
+span.badge { background: #c58a00; color: white; border-radius: 3px; padding: 0 0.35em; font-size: 0.75em;
+             font-style: normal; margin-left: 0.3em; }
+span.ci, span.paper { color: #66727c; font-size: 0.9em; }
+.broken { background: #fde8e8; border-left: 4px solid #c0392b; padding: 0.4em 0.8em; }
+.note { color: #4a555e; font-size: 0.9em; max-width: 70em; }
+img.plot { max-width: 100%; border: 1px solid #e3e8ec; }
+dl.prov { display: grid; grid-template-columns: max-content auto; gap: 0.15em 1em; font-size: 0.85em; }
+dl.prov dt { font-weight: 600; } dl.prov dd { margin: 0; font-family: ui-monospace, monospace; word-break: break-all; }
+code { background: #f3f5f7; padding: 0 0.2em; }
+"""
+
+
+class SiteError(Exception):
+    """The site cannot be written at all (its folder is not writable); broken results never raise."""
+
+
+@dataclass
+class Run:
+    """One readable results folder: its table1.json (`doc`), derived numbers, and where it goes."""
+
+    task: str
+    method: str
+    hand: str
+    folder: Path
+    doc: dict[str, Any]
+    denominators: dict[str, Any] | None = None
+    curve: dict[str, Any] | None = None
+    problems: list[str] = field(default_factory=list)
+
+    @property
+    def slug(self) -> str:
+        return f"{self.task}--{self.hand}--{self.method}"
+
+    @property
+    def page(self) -> str:
+        return f"runs/{self.slug}.html"
+
+    @property
+    def meta(self) -> dict[str, Any]:
+        return self.doc.get("meta", {}) or {}
+
+    @property
+    def table(self) -> dict[str, Any]:
+        return self.doc["table"]
+
+
+@dataclass
+class Broken:
+    """A results folder that could not be read, with the reason (shown on the index)."""
+
+    folder: str
+    reason: str
+
+
+@dataclass
+class SiteResult:
+    path: Path  # index.html
+    runs: list[Run]
+    broken: list[Broken]
+    files: list[Path]
+
+
+# ---------------------------------------------------------------------- reading the results
+def _hand_of(task_name: str, meta: dict[str, Any]) -> str:
+    if meta.get("hand"):
+        return str(meta["hand"])
+    try:
+        from graspbench.tasks import load_task
+
+        return str(load_task(task_name).config["hand"])
+    except Exception:
+        return "unknown-hand"
+
+
+def fc_denominators(samples_csv: Path, perturbations: int) -> dict[str, Any]:
+    """Average Force Closure per object under both denominators, from a run's samples.csv.
+
+    A sample's robustness is n_fc / N (N = `perturbations`, copies that start in collision count as
+    failures); with its `perturbation_collisions` n_col, the rate over collision-free copies is
+    n_fc / (N − n_col) (0 when every copy collided). Invalid and failed samples count 0 in both, as in
+    Table I. Returns {"objects": {name: {"all", "valid", "samples"}}, "mean": {"all", "valid"},
+    "unrecoverable": samples whose n_fc is not a whole number (then "valid" is None for that object)}."""
+    N = int(perturbations)
+    per: dict[str, list[tuple[float, float | None]]] = {}
+    bad = 0
+    with Path(samples_csv).open(newline="") as f:
+        for r in csv.DictReader(f):
+            ok = r.get("status") == "ok" and r.get("valid") == "True"
+            rob = float(r.get("robustness") or 0.0) if ok else 0.0
+            a, v = rob, 0.0
+            if ok and N > 0:
+                nfc = rob * N
+                if abs(nfc - round(nfc)) > 1e-2:
+                    bad += 1
+                    v = None
+                else:
+                    nv = N - int(r.get("perturbation_collisions") or 0)
+                    v = round(nfc) / nv if nv > 0 else 0.0
+            elif ok:
+                v = rob  # no perturbations: robustness is the nominal force closure, both denominators agree
+            per.setdefault(r["object"], []).append((a, v))
+    objects = {}
+    for name, vals in per.items():
+        alls = [a for a, _ in vals]
+        valids = [v for _, v in vals]
+        objects[name] = {"all": float(np.mean(alls)), "samples": len(vals),
+                         "valid": None if any(v is None for v in valids) else float(np.mean(valids))}
+    va = [o["valid"] for o in objects.values()]
+    mean = {"all": float(np.mean([o["all"] for o in objects.values()])) if objects else None,
+            "valid": float(np.mean(va)) if va and all(v is not None for v in va) else None}
+    return {"objects": objects, "mean": mean, "unrecoverable": bad}
+
+
+def collect_runs(results_root: Path) -> tuple[list[Run], list[Broken]]:
+    """Every `<task>/<method>/` folder under `results_root`: readable runs and broken ones."""
+    from graspbench.robustness_curve import read_curve
+
+    root = Path(results_root)
+    runs, broken = [], []
+    for task_dir in sorted(p for p in root.iterdir() if p.is_dir() and p.name not in SKIP_FOLDERS
+                           and not p.name.startswith(".")):
+        for folder in sorted(p for p in task_dir.iterdir() if p.is_dir() and not p.name.startswith(".")):
+            rel = f"{task_dir.name}/{folder.name}"
+            path = folder / "table1.json"
+            if not path.is_file():
+                broken.append(Broken(rel, "table1.json missing"))
+                continue
+            try:
+                doc = read_table(path)
+                if not isinstance(doc["table"].get("objects"), list):
+                    raise ValueError("table.objects is not a list")
+            except Exception as exc:
+                broken.append(Broken(rel, f"table1.json unreadable: {type(exc).__name__}: {exc}"[:300]))
+                continue
+            meta = doc.get("meta", {}) or {}
+            run = Run(str(meta.get("task", task_dir.name)), folder.name, _hand_of(task_dir.name, meta), folder, doc)
+            samples = folder / "samples.csv"
+            if samples.is_file() and meta.get("perturbations") is not None:
+                try:
+                    run.denominators = fc_denominators(samples, int(meta["perturbations"]))
+                    for row in doc["table"]["objects"]:
+                        d = run.denominators["objects"].get(row["object"])
+                        if d is not None and _num(row.get("force_closure")) is not None \
+                                and abs(d["all"] - row["force_closure"]) > 1e-4:
+                            run.problems.append(f"{row['object']}: samples.csv gives Average Force Closure "
+                                                f"{d['all']:.4f}, table1.json {row['force_closure']:.4f}")
+                except Exception as exc:
+                    run.problems.append(f"samples.csv unreadable ({type(exc).__name__}: {exc})")
+            else:
+                run.problems.append("samples.csv missing: the per-sample collision counts are not available")
+            curve = folder / "robustness_curve.json"
+            if curve.is_file():
+                try:
+                    run.curve = read_curve(curve)
+                except Exception as exc:
+                    run.problems.append(f"robustness_curve.json unreadable: {exc}")
+            runs.append(run)
+    return runs, broken
+
+
+# ---------------------------------------------------------------------- HTML helpers
+def _e(x: Any) -> str:
+    return html.escape(str(x), quote=True)
+
+
+def _num(v: Any) -> float | None:
+    return float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) else None
+
+
+def _fmt(kind: str, v: Any) -> str:
+    v = _num(v)
+    if v is None:
+        return "–"
+    return {"rate": f"{100 * v:.1f}%", "score": f"{v:.3f}", "epsilon": f"{v:.4f}", "mm": f"{v:.1f} mm"}.get(
+        kind, str(int(v)))
+
+
+def _td(v: Any, kind: str, extra: str = "", cls: str = "") -> str:
+    """A numeric cell sorted by its raw value (data-v), showing the formatted value and `extra` HTML."""
+    n = _num(v)
+    c = f' class="{cls}"' if cls else ""
+    return f'<td{c} data-v="{"" if n is None else repr(n)}">{_fmt(kind, v)}{extra}</td>'
+
+
+def _ci(kind: str, ci: Any) -> str:
+    if not isinstance(ci, (list, tuple)) or len(ci) != 2 or _num(ci[0]) is None or _num(ci[1]) is None:
+        return ""
+    return f' <span class="ci">[{_fmt(kind, ci[0])}–{_fmt(kind, ci[1])}]</span>'
+
+
+def _page(title: str, body: str, depth: int) -> str:
+    up = "../" * depth
+    return (f'<!DOCTYPE html>\n<html lang="en">\n<head>\n<meta charset="utf-8">\n<title>{_e(title)}</title>\n'
+            f'<meta name="viewport" content="width=device-width, initial-scale=1">\n'
+            f'<link rel="icon" href="data:,">\n<link rel="stylesheet" href="{up}style.css">\n</head>\n<body>\n'
+            f'<header><h1>{_e(title)}</h1><nav><a href="{up}index.html">Leaderboard</a>'
+            f'<a href="{up}index.html#protocols">Protocol comparison</a><a href="{up}index.html#curves">Robustness '
+            f'curves</a></nav></header>\n{body}\n<script src="{up}sort.js"></script>\n</body>\n</html>\n')
+
+
+# ---------------------------------------------------------------------- pictures
+def _plot_bars(run: Run, out: Path) -> Path:
+    """Per-object bar charts (valid, Average Force Closure, quality, AVPP) with 95% CIs and the paper's values."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from graspbench.viz import save_figure
+
+    rows = [r for r in run.table["objects"] if r.get("samples")]
+    names = [r["object"] for r in rows]
+    paper = run.table.get("paper", {}).get("objects", {})
+    cols = {c.key: c for c in COLUMNS}
+    fig, axes = plt.subplots(2, 2, figsize=(12.0, 6.6), sharex=True)
+    x = np.arange(len(names))
+    for ax, key in zip(axes.ravel(), PAPER_KEYS):
+        y = np.array([_num(r.get(key)) or 0.0 for r in rows])
+        ci = np.array([[(_num((r.get(f"{key}_ci") or [None, None])[i]) or y[j]) for i in (0, 1)]
+                       for j, r in enumerate(rows)]).reshape(-1, 2)
+        err = np.vstack([np.clip(y - ci[:, 0], 0, None), np.clip(ci[:, 1] - y, 0, None)]) if len(rows) else None
+        ax.bar(x, y, color="#4c8cbf", yerr=err, capsize=2, error_kw={"elinewidth": 0.8}, label="ours (95% CI)")
+        px = [i for i, n in enumerate(names) if n in paper]
+        if px:
+            ax.plot(px, [paper[names[i]][key] for i in px], "D", color="#c58a00", markersize=4, label="paper")
+        ax.set_title(cols[key].header, fontsize=10)
+        ax.grid(axis="y", alpha=0.3)
+        if cols[key].kind == "rate":
+            ax.set_ylim(0, 1.05)
+    for ax in axes[1]:
+        ax.set_xticks(x, names, rotation=60, ha="right", fontsize=8)
+    axes[0, 0].legend(fontsize=8, loc="lower left")
+    fig.suptitle(f"{run.task}, {run.method}: per object ({run.meta.get('samples_per_object', '?')} samples each)",
+                 fontsize=10)
+    fig.tight_layout()
+    return save_figure(fig, out, dpi=80)
+
+
+def _resize_examples(src: Path, out: Path) -> Path:
+    """examples.png as a JPEG at most `EXAMPLES_WIDTH` px wide (the grid is drawn at 1600 px)."""
+    from PIL import Image
+
+    from graspbench.io import atomic_write_bytes
+    import io
+
+    with Image.open(src) as im:
+        im = im.convert("RGB")
+        if im.width > EXAMPLES_WIDTH:
+            im = im.resize((EXAMPLES_WIDTH, round(im.height * EXAMPLES_WIDTH / im.width)), Image.LANCZOS)
+        buf = io.BytesIO()
+        im.save(buf, format="JPEG", quality=78, optimize=True)
+    return atomic_write_bytes(out, buf.getvalue())
+
+
+# ---------------------------------------------------------------------- pages
+def _leaderboard(runs: list[Run]) -> str:
+    from graspbench.leaderboard import PAPER_NAME, PAPER_TASKS
+
+    head = ["task", "hand", "method", "samples / object", "perturbations", "valid", "avg force closure [95% CI]",
+            "FC, colliding copies left out", "quality", "AVPP necessary", "nominal FC", "classical ε", "failures",
+            "protocol", "commit", "date"]
+    lines = ['<div class="wide"><table class="sortable" id="leaderboard"><thead><tr>' + "".join(f"<th>{_e(h)}</th>" for h in head)
+             + "</tr></thead><tbody>"]
+
+    entries: list[tuple[tuple, str]] = []  # (task, -force closure, method): the order of leaderboard.md
+    for r in runs:
+        m, meta = r.table["mean"], r.meta
+        den = (r.denominators or {}).get("mean", {}).get("valid")
+        commit = str(meta.get("commit") or "")
+        entries.append(((r.task, -(_num(m.get("force_closure")) or -1.0), r.method),
+            "<tr>" + f'<td class="l">{_e(r.task)}</td><td class="l">{_e(r.hand)}</td>'
+            + f'<td class="l"><a href="{_e(r.page)}">{_e(r.method)}</a></td>'
+            + _td(meta.get("samples_per_object"), "count") + _td(meta.get("perturbations"), "count")
+            + _td(m.get("valid"), "rate") + _td(m.get("force_closure"), "rate", _ci("rate", m.get("force_closure_ci")))
+            + (_td(den, "rate") if den is not None else '<td data-v="">not recorded</td>')
+            + _td(m.get("quality"), "score") + _td(m.get("avpp"), "rate") + _td(m.get("nominal_force_closure"), "rate")
+            + _td(m.get("epsilon"), "epsilon") + _td(m.get("failures"), "count")
+            + f'<td class="l">{_e(meta.get("protocol", "?"))}</td><td class="l"><code>{_e(commit[:10])}</code></td>'
+            + f'<td class="l">{_e(meta.get("date", ""))}</td></tr>'))
+    for task in sorted({r.task for r in runs} & set(PAPER_TASKS)):
+        hands = sorted({r.hand for r in runs if r.task == task})
+        entries.append(((task, -PAPER_MEAN["force_closure"], PAPER_NAME),
+            f'<tr class="paper"><td class="l">{_e(task)}</td><td class="l">{_e(", ".join(hands))}</td>'
+            f'<td class="l">{_e(PAPER_NAME)}<span class="badge">paper</span></td>'
+            + '<td data-v="256">256</td><td data-v="300">300</td>'
+            + _td(PAPER_MEAN["valid"], "rate") + _td(PAPER_MEAN["force_closure"], "rate")
+            + '<td data-v="">–</td>' + _td(PAPER_MEAN["quality"], "score") + _td(PAPER_MEAN["avpp"], "rate")
+            + '<td data-v="">–</td><td data-v="">–</td><td data-v="">–</td><td class="l">Simox</td>'
+            + '<td class="l">–</td><td class="l">–</td></tr>'))
+    lines += [h for _, h in sorted(entries, key=lambda e: e[0])]
+    lines.append("</tbody></table></div>")
+    return "\n".join(lines)
+
+
+def _protocols(runs: list[Run]) -> str:
+    from graspbench.quality import protocol_names
+
+    used = {str(r.meta.get("protocol", "")) for r in runs}
+    names = sorted(protocol_names(), key=lambda p: (p not in used, p))
+    head = ["task", "method"] + [f"{p}: avg FC (colliding = failure)" for p in names] + \
+           [f"{p}: avg FC (colliding left out)" for p in names]
+    out = ['<table class="sortable" id="protocols"><thead><tr>' + "".join(f"<th>{_e(h)}</th>" for h in head)
+           + "</tr></thead><tbody>"]
+    for r in sorted(runs, key=lambda r: (r.task, r.method)):
+        run_protocol = str(r.meta.get("protocol", ""))
+        den = (r.denominators or {}).get("mean", {})
+        cells_all, cells_valid = [], []
+        for p in names:
+            if p == run_protocol:
+                cells_all.append(_td(r.table["mean"].get("force_closure"), "rate"))
+                cells_valid.append(_td(den.get("valid"), "rate") if den.get("valid") is not None
+                                   else '<td data-v="">not recorded in this run</td>')
+            else:
+                cells_all.append('<td data-v="">not recorded in this run</td>')
+                cells_valid.append('<td data-v="">not recorded in this run</td>')
+        out.append(f'<tr><td class="l">{_e(r.task)}</td><td class="l"><a href="{_e(r.page)}">{_e(r.method)}</a></td>'
+                   + "".join(cells_all + cells_valid) + "</tr>")
+    out.append("</tbody></table>")
+    return "\n".join(out)
+
+
+def _curve_table(curve: dict[str, Any]) -> str:
+    rows = ['<table><thead><tr><th>scale</th><th>bounds</th><th>FC rate (colliding = failure) [95% CI]</th>'
+            '<th>FC rate (colliding left out) [95% CI]</th><th>copies starting in collision</th></tr></thead><tbody>']
+    for p in curve["points"]:
+        rows.append(f'<tr><td>{p["scale"]:g}×</td><td>±{p["pos_bound_mm"]:.1f} mm / ±{p["ori_bound_deg"]:.2f}°</td>'
+                    + _td(p["rate_all"], "rate", _ci("rate", p.get("rate_all_ci")))
+                    + _td(p["rate_valid"], "rate", _ci("rate", p.get("rate_valid_ci")))
+                    + _td(p.get("collision_share"), "rate") + "</tr>")
+    rows.append("</tbody></table>")
+    return "\n".join(rows)
+
+
+def _curve_note(curve: dict[str, Any]) -> str:
+    from graspbench.robustness_curve import size_label
+
+    tr = curve.get("table_robustness_same_grasps")
+    extra = (f" On the same grasps the run's own Average Force Closure ({curve.get('table_perturbations')} copies at 1×, "
+             f"Table I's stream) was {100 * tr:.1f}%." if _num(tr) is not None else "")
+    mism = curve.get("mismatches") or []
+    checked = curve.get("checked_against_samples_csv")
+    chk = (f" Re-executed grasps checked against samples.csv: {checked}, disagreeing: {len(mism)}."
+           if curve.get("source") == "recompute" else "")
+    return (f'<p class="note">Size: {_e(size_label(curve))}; seed {_e(curve.get("seed"))}. Rates are over valid '
+            f"grasps only.{_e(extra)}{_e(chk)}</p>")
+
+
+def _run_page(run: Run, images: dict[str, str]) -> str:
+    t, meta = run.table, run.meta
+    paper = t.get("paper", {})
+    p_obj, p_mean = paper.get("objects", {}), paper.get("mean", {})
+    den = run.denominators or {}
+    cols = {c.key: c for c in COLUMNS}
+    head = (["object", "samples"] + [cols[k].header + " (paper)" for k in PAPER_KEYS]
+            + ["FC, colliding copies left out", "nominal FC", "classical ε", "AVPP distance", "failures"])
+    body = [f'<p class="note">Task <code>{_e(run.task)}</code>, hand <code>{_e(run.hand)}</code>, method '
+            f'<code>{_e(run.method)}</code>: {_e(meta.get("samples_per_object", "?"))} samples per object, '
+            f'{_e(meta.get("perturbations", "?"))} displaced copies per grasp, quality protocol '
+            f'<code>{_e(meta.get("protocol", "?"))}</code>. Each cell: ours, its 95% bootstrap CI, and the paper’s '
+            "value on the paper’s object of that name (ours are graspbench’s stand-ins; for orientation, not an exact "
+            "match). Click a header to sort.</p>"]
+    for prob in run.problems:
+        body.append(f'<p class="broken">{_e(prob)}</p>')
+    body.append('<h2 id="table">Per-object results beside the paper</h2>')
+    body.append('<div class="wide"><table class="sortable" id="objects"><thead><tr>' + "".join(f"<th>{_e(h)}</th>" for h in head)
+                + "</tr></thead><tbody>")
+
+    def row(r: dict, p: dict, d: dict | None, cls: str = "") -> str:
+        cells = [f'<td class="l">{_e(r["object"])}</td>', _td(r.get("samples"), "count")]
+        for k in PAPER_KEYS:
+            kind = cols[k].kind
+            extra = _ci(kind, r.get(f"{k}_ci")) + (f' <span class="paper">({_fmt(kind, p[k])})</span>' if k in p else "")
+            cells.append(_td(r.get(k), kind, extra))
+        dv = None if d is None else d.get("valid")
+        cells.append(_td(dv, "rate") if dv is not None else '<td data-v="">not recorded</td>')
+        cells += [_td(r.get("nominal_force_closure"), "rate"), _td(r.get("epsilon"), "epsilon"),
+                  _td(r.get("avpp_distance_mm"), "mm"), _td(r.get("failures"), "count")]
+        return f'<tr{cls}>' + "".join(cells) + "</tr>"
+
+    for r in t["objects"]:
+        body.append(row(r, p_obj.get(r["object"], {}), den.get("objects", {}).get(r["object"])))
+    body.append("</tbody><tfoot>" + row(t["mean"], p_mean, den.get("mean"), ' class="mean"') + "</tfoot></table></div>")
+    if "bars" in images:
+        body.append('<h2 id="bars">Per object, with 95% confidence intervals</h2>'
+                    f'<img class="plot" src="{_e(images["bars"])}" alt="per-object bar charts of {_e(run.slug)}">')
+    body.append('<h2 id="denominators">Protocol: the two force-closure denominators</h2>')
+    if den.get("objects"):
+        body.append('<p class="note">Average Force Closure with displaced copies that start in collision counted as '
+                    "failures (Table I’s choice, the table above) and with them left out, per object; from each "
+                    "sample’s robustness and collision count in samples.csv. Other quality protocols ("
+                    + _e(", ".join(_other_protocols(meta))) + "): not recorded in this run.</p>")
+        body.append('<table class="sortable"><thead><tr><th>object</th><th>colliding = failure</th>'
+                    "<th>colliding left out</th><th>difference</th></tr></thead><tbody>")
+        for name, d in den["objects"].items():
+            diff = None if d["valid"] is None else d["valid"] - d["all"]
+            body.append(f'<tr><td class="l">{_e(name)}</td>' + _td(d["all"], "rate") + _td(d["valid"], "rate")
+                        + _td(diff, "rate") + "</tr>")
+        m = den["mean"]
+        diff = None if m["valid"] is None or m["all"] is None else m["valid"] - m["all"]
+        body.append("</tbody><tfoot><tr><td class=\"l\">mean</td>" + _td(m["all"], "rate") + _td(m["valid"], "rate")
+                    + _td(diff, "rate") + "</tr></tfoot></table>")
+        if den.get("unrecoverable"):
+            body.append(f'<p class="broken">{den["unrecoverable"]} samples: the count of force-closure copies is not '
+                        "a whole number of the recorded perturbations; their objects show “not recorded”.</p>")
+    else:
+        body.append('<p class="note">The denominator that leaves colliding copies out: not recorded in this run '
+                    "(no samples.csv).</p>")
+    body.append('<h2 id="curve">Robustness curve</h2>')
+    if run.curve is not None and "curve" in images:
+        body.append(f'<img class="plot" src="{_e(images["curve"])}" alt="robustness curve of {_e(run.slug)}">')
+        body.append(_curve_table(run.curve) + _curve_note(run.curve))
+    else:
+        body.append(f'<p class="note">No robustness curve for this run. Compute one with <code>python -m graspbench '
+                    f"robustness-curve --task {_e(run.task)} --method {_e(meta.get('method', run.method))}</code> "
+                    "(add <code>--recompute</code> when the evaluation chunks under data/ are not there).</p>")
+    body.append('<h2 id="examples">Example grasps</h2>')
+    if "examples" in images:
+        body.append('<p class="note">One sample per object (the lowest-index valid grasp AVPP moved, else the lowest '
+                    "valid one: not chosen by score). Dashed violet: the method’s grasp; blue arrow, orange dot: the "
+                    "executed grasp after AVPP; below each, the hand closed on the object.</p>"
+                    f'<img class="plot" src="{_e(images["examples"])}" alt="example grasps of {_e(run.slug)}">')
+    else:
+        body.append('<p class="note">No examples.png in this results folder.</p>')
+    body.append('<h2 id="provenance">Provenance</h2><dl class="prov">')
+    for k in sorted(meta):
+        v = meta[k]
+        body.append(f"<dt>{_e(k)}</dt><dd>{_e(json.dumps(v, sort_keys=True) if isinstance(v, (dict, list)) else v)}</dd>")
+    body.append("</dl>")
+    links = " · ".join(f'<a href="{_e(f)}">{_e(Path(f).name)}</a>' for f in images.get("files", []))
+    body.append(f'<p class="note">Files: {links}. Per-sample records: <code>results/{_e(run.task)}/'
+                f"{_e(run.folder.name)}/samples.csv</code> in the repository.</p>")
+    return _page(f"{run.task} · {run.hand} · {run.method}", "\n".join(body), 1)
+
+
+def _other_protocols(meta: dict[str, Any]) -> list[str]:
+    from graspbench.quality import protocol_names
+
+    return [p for p in protocol_names() if p != meta.get("protocol")] or ["none"]
+
+
+def _index(runs: list[Run], broken: list[Broken], curve_images: dict[str, str]) -> str:
+    body = ['<p class="note">Schmidt et al. (ICRA 2018), Table I, reproduced in MuJoCo: every result folder under '
+            "<code>results/</code>, means over the evaluation objects. The highlighted row is the paper’s (the mean "
+            "of its Table I). Click a column header to sort; click a method for its per-object page. Rebuilt by "
+            "<code>python -m graspbench report</code>.</p>", '<h2 id="leaderboard-h">Leaderboard</h2>', _leaderboard(runs)]
+    body.append('<h2 id="protocols">Protocol comparison</h2><p class="note">Average Force Closure under each quality '
+                "protocol and both denominators: displaced copies that start in collision counted as failures (Table "
+                "I’s choice) or left out (derived from each sample’s collision count in samples.csv). A protocol a "
+                "run did not use is “not recorded in this run”: nothing here is estimated.</p>")
+    body.append(_protocols(runs))
+    body.append('<h2 id="curves">Robustness curves</h2>')
+    if curve_images:
+        body.append('<p class="note">The force-closure rate of already-evaluated valid grasps as the pose error '
+                    "bounds (±10 mm / ±5° at 1×) are scaled; a reduced, seeded experiment whose size is on each plot "
+                    "and method page.</p>")
+        for task, img in sorted(curve_images.items()):
+            body.append(f'<h3>{_e(task)}</h3><img class="plot" src="{_e(img)}" alt="robustness curves of {_e(task)}">')
+    else:
+        body.append('<p class="note">No robustness_curve.json in any result folder yet: <code>python -m graspbench '
+                    "robustness-curve --task TASK --method METHOD</code>.</p>")
+    body.append('<h2 id="broken">Result folders that could not be read</h2>')
+    if broken:
+        body.append('<table id="broken-table"><thead><tr><th>folder</th><th>reason</th></tr></thead><tbody>'
+                    + "".join(f'<tr class="broken"><td class="l"><code>results/{_e(b.folder)}</code></td>'
+                              f'<td class="l">{_e(b.reason)}</td></tr>' for b in broken) + "</tbody></table>")
+    else:
+        body.append('<p class="note">None.</p>')
+    return _page("graspbench — Table I leaderboard", "\n".join(body), 0)
+
+
+# ---------------------------------------------------------------------- the site
+def build_site(results_root: Path | None = None, out: Path | None = None) -> SiteResult:
+    """Write the site for `results_root` (default: the results folder) into `out` (default:
+    `<results_root>/site`), replacing what a previous build wrote there (screenshots/ is kept)."""
+    from graspbench.io import atomic_write_text
+    from graspbench.paths import results_dir
+    from graspbench.robustness_curve import plot_curves
+
+    root = Path(results_root) if results_root is not None else results_dir()
+    out = Path(out) if out is not None else root / "site"
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise SiteError(f"cannot write the site into {out}: {exc}") from exc
+    if (out / "runs").is_dir():
+        shutil.rmtree(out / "runs")
+    for stale in out.glob("curves-*.png"):
+        stale.unlink()
+    runs, broken = collect_runs(root)
+    files = [atomic_write_text(out / "style.css", CSS), atomic_write_text(out / "sort.js", SORT_JS)]
+    for run in runs:
+        d = out / "runs" / run.slug
+        d.mkdir(parents=True, exist_ok=True)
+        images: dict[str, Any] = {"files": []}
+        rel = f"{run.slug}/"
+        try:
+            files.append(_plot_bars(run, d / "bars.png"))
+            images["bars"] = rel + "bars.png"
+        except Exception as exc:  # a picture must never cost the page
+            run.problems.append(f"bar charts not drawn: {type(exc).__name__}: {exc}")
+        if (run.folder / "examples.png").is_file():
+            try:
+                files.append(_resize_examples(run.folder / "examples.png", d / "examples.jpg"))
+                images["examples"] = rel + "examples.jpg"
+            except Exception as exc:
+                run.problems.append(f"examples.png unreadable: {type(exc).__name__}: {exc}")
+        if run.curve is not None:
+            try:
+                files.append(plot_curves([run.curve], d / "robustness_curve.png",
+                                         title=f"Robustness curve — {run.task}, {run.method}"))
+                images["curve"] = rel + "robustness_curve.png"
+            except Exception as exc:
+                run.problems.append(f"robustness curve not drawn: {type(exc).__name__}: {exc}")
+        for name in COPIED_FILES:
+            if (run.folder / name).is_file():
+                files.append(Path(shutil.copyfile(run.folder / name, d / name)))
+                images["files"].append(rel + name)
+        files.append(atomic_write_text(out / run.page, _run_page(run, images)))
+    curve_images = {}
+    for task in sorted({r.task for r in runs if r.curve is not None}):
+        curves = [r.curve for r in sorted(runs, key=lambda r: r.method) if r.task == task and r.curve is not None]
+        try:
+            name = f"curves-{task}.png"
+            files.append(plot_curves(curves, out / name, title=f"Robustness curves — {task}"))
+            curve_images[task] = name
+        except Exception:
+            pass
+    index = atomic_write_text(out / "index.html", _index(runs, broken, curve_images))
+    files.append(index)
+    return SiteResult(index, runs, broken, files)

@@ -1,0 +1,239 @@
+"""The static report site: built from the committed results, broken inputs listed, both force-closure
+denominators, robustness curves; and the site opened in headless Chromium (console errors, broken links
+and images fail the test; screenshots are saved)."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+from pathlib import Path
+
+import pytest
+
+from graspbench import paths
+from graspbench.site import build_site, fc_denominators
+
+RESULTS = paths.REPO_ROOT / "results"
+HEADER = ("object,sample_index,status,valid,avpp_needed,avpp_distance,z_shift,force_closure,robustness,quality,"
+          "epsilon,contacts,perturbation_collisions,object_pixels,seconds,reason\n")
+
+
+def _row(obj, k, *, status="ok", valid=True, rob=0.0, col=0):
+    return f"{obj},{k},{status},{valid},False,0,0,True,{rob:.6g},0.2,0,4,{col},100,0.1,\n"
+
+
+@pytest.fixture(scope="module")
+def committed_site(tmp_path_factory):
+    """The site of the committed results, built into a temporary folder."""
+    return build_site(RESULTS, tmp_path_factory.mktemp("site"))
+
+
+@pytest.fixture()
+def small_results(tmp_path):
+    """A results folder with one good run (a copy of the committed table1-quick/random) and three bad ones."""
+    root = tmp_path / "results"
+    good = root / "table1-quick" / "random"
+    good.mkdir(parents=True)
+    for f in ("table1.json", "samples.csv", "examples.png", "provenance.json"):
+        shutil.copy(RESULTS / "table1-quick" / "random" / f, good / f)
+    (root / "mytask" / "missing").mkdir(parents=True)
+    (root / "mytask" / "missing" / "samples.csv").write_text(HEADER)
+    (root / "mytask" / "corrupt").mkdir()
+    (root / "mytask" / "corrupt" / "table1.json").write_text('{"title": "half a file", "table": {')
+    (root / "mytask" / "notatable").mkdir()
+    (root / "mytask" / "notatable" / "table1.json").write_text("[1, 2, 3]")
+    return root
+
+
+# ---------------------------------------------------------------------- the site from the committed results
+def test_committed_results_build_every_page(committed_site):
+    site = committed_site
+    assert site.broken == []
+    pairs = {(r.task, r.method) for r in site.runs}
+    assert pairs == {(t, m) for t in ("table1", "table1-quick") for m in ("dcnn", "oracle", "centroid", "random")}
+    index = site.path.read_text()
+    assert index.count('class="paper"') == 2 and "paper (Schmidt et al. 2018)" in index
+    assert 'src="sort.js"' in index and "https://" not in index and "http://" not in index
+    for run in site.runs:
+        assert run.problems == [], (run.task, run.method, run.problems)
+        page = (site.path.parent / run.page).read_text()
+        assert f'href="{run.page}"' in index
+        for img in ("bars.png", "examples.jpg"):
+            assert (site.path.parent / "runs" / run.slug / img).stat().st_size > 10_000
+            assert f'src="{run.slug}/{img}"' in page
+        assert "not recorded in this run" in page  # the classical protocol was not run
+        for obj in run.table["objects"]:
+            assert f">{obj['object']}</td>" in page
+
+
+def test_derived_denominator_agrees_with_the_table(committed_site):
+    """samples.csv's robustness reproduces table1.json's Average Force Closure for every object, and the
+    rate over collision-free copies is never below it."""
+    for run in committed_site.runs:
+        den = run.denominators
+        assert den is not None and den["unrecoverable"] == 0
+        for row in run.table["objects"]:
+            d = den["objects"][row["object"]]
+            assert d["all"] == pytest.approx(row["force_closure"], abs=1e-6)
+            assert d["valid"] >= d["all"] - 1e-12
+
+
+def test_fc_denominators_counts(tmp_path):
+    p = tmp_path / "samples.csv"
+    p.write_text(HEADER + _row("a", 0, rob=0.5, col=5)  # 5 of 10 FC, 5 collided: 5/5 over the valid ones
+                 + _row("a", 1, rob=0.3, col=0)  # 3/10 both ways
+                 + _row("a", 2, valid=False, rob=0.9)  # invalid: 0 in both
+                 + _row("a", 3, rob=0.0, col=10)  # every copy collided: 0, not 0/0
+                 + _row("b", 0, status="failed", valid=False))
+    d = fc_denominators(p, 10)
+    assert d["objects"]["a"]["all"] == pytest.approx((0.5 + 0.3) / 4)
+    assert d["objects"]["a"]["valid"] == pytest.approx((1.0 + 0.3) / 4)
+    assert d["objects"]["b"] == {"all": 0.0, "valid": 0.0, "samples": 1}
+    assert d["mean"]["valid"] == pytest.approx((1.3 / 4 + 0.0) / 2)
+    p.write_text(HEADER + _row("a", 0, rob=0.33, col=0))  # 3.3 of 10 copies: not a count
+    bad = fc_denominators(p, 10)
+    assert bad["unrecoverable"] == 1 and bad["objects"]["a"]["valid"] is None
+
+
+# ---------------------------------------------------------------------- bad input
+def test_broken_folders_are_listed_and_the_rest_builds(small_results, tmp_path):
+    site = build_site(small_results, tmp_path / "site")
+    reasons = {b.folder: b.reason for b in site.broken}
+    assert set(reasons) == {"mytask/missing", "mytask/corrupt", "mytask/notatable"}
+    assert reasons["mytask/missing"] == "table1.json missing"
+    assert reasons["mytask/corrupt"].startswith("table1.json unreadable: JSONDecodeError")
+    assert "not a table1.json" in reasons["mytask/notatable"]
+    index = site.path.read_text()
+    for folder in reasons:
+        assert f"results/{folder}" in index
+    assert [r.method for r in site.runs] == ["random"]
+    assert (site.path.parent / site.runs[0].page).is_file()
+
+
+def test_site_is_the_same_when_rebuilt(small_results, tmp_path):
+    a = build_site(small_results, tmp_path / "a")
+    b = build_site(small_results, tmp_path / "b")
+    files_a = sorted(p.relative_to(tmp_path / "a") for p in (tmp_path / "a").rglob("*") if p.is_file())
+    files_b = sorted(p.relative_to(tmp_path / "b") for p in (tmp_path / "b").rglob("*") if p.is_file())
+    assert files_a == files_b and len(files_a) >= 8
+    for rel in files_a:
+        assert (tmp_path / "a" / rel).read_bytes() == (tmp_path / "b" / rel).read_bytes(), rel
+    assert a.path.name == b.path.name == "index.html"
+
+
+def test_report_command_writes_the_site_and_names_broken_folders(small_results, tmp_path, capsys):
+    from graspbench.cli import main
+
+    assert main(["report", "--results", str(small_results), "--out", str(tmp_path / "s")]) == 0
+    captured = capsys.readouterr()
+    assert "1 runs, 3 broken folders" in captured.out
+    assert "broken: results/mytask/corrupt: table1.json unreadable" in captured.err
+    assert (tmp_path / "s" / "index.html").is_file()
+
+
+# ---------------------------------------------------------------------- robustness curves
+def test_curve_without_chunks_says_what_to_run_first(tmp_path, monkeypatch, capsys):
+    from graspbench.cli import main
+
+    monkeypatch.setenv("GRASPBENCH_DATA", str(tmp_path / "data"))
+    monkeypatch.setenv("GRASPBENCH_RESULTS", str(tmp_path / "results"))
+    shutil.copytree(RESULTS / "table1-quick" / "centroid", tmp_path / "results" / "table1-quick" / "centroid")
+    assert main(["robustness-curve", "--task", "table1-quick", "--method", "centroid"]) == 2
+    err = capsys.readouterr().err
+    assert "no evaluation chunks" in err
+    assert "python -m graspbench run --task table1-quick --method centroid" in err and "--recompute" in err
+
+
+def test_curve_on_recomputed_grasps(tmp_path, monkeypatch):
+    """A tiny curve (1 object, 1 grasp, 2 scales, 4 copies) on re-executed grasps: checked against
+    samples.csv, counts per scale, the same numbers again from the same seed, and the site plots it."""
+    from graspbench.robustness_curve import CurveConfig, read_curve, run_curve
+    from graspbench.tasks import load_task
+
+    monkeypatch.setenv("GRASPBENCH_DATA", str(tmp_path / "data"))
+    monkeypatch.setenv("GRASPBENCH_RESULTS", str(tmp_path / "results"))
+    shutil.copytree(RESULTS / "table1-quick" / "centroid", tmp_path / "results" / "table1-quick" / "centroid")
+    task = load_task("table1-quick")
+    cfg = CurveConfig(objects=("apple",), samples_per_object=1, perturbations=4, scales=(0.5, 2.0), bootstrap=50)
+    curve, files = run_curve(task, "centroid", cfg, recompute=True)
+    assert curve["source"] == "recompute" and curve["checked_against_samples_csv"] >= 1 and curve["mismatches"] == []
+    assert curve["size"]["grasps"] == 1 and [p["scale"] for p in curve["points"]] == [0.5, 2.0]
+    g = curve["grasps"][0]
+    assert g["n_tested"] == [4, 4] and all(0 <= f <= 4 - c for f, c in zip(g["n_force_closure"], g["n_collision"]))
+    assert curve["points"][1]["pos_bound_mm"] == pytest.approx(20.0)
+    assert read_curve(files["json"])["points"] == json.loads(json.dumps(curve["points"]))
+    assert files["png"].stat().st_size > 5_000
+    again, _ = run_curve(task, "centroid", cfg, recompute=True)
+    assert again["grasps"] == curve["grasps"]
+    site = build_site(tmp_path / "results", tmp_path / "site")
+    assert site.runs[0].curve is not None
+    assert (tmp_path / "site" / "curves-table1-quick.png").is_file()
+    assert 'src="curves-table1-quick.png"' in site.path.read_text()
+
+
+# ---------------------------------------------------------------------- in a real browser
+def _browser_or_skip():
+    from graspbench.site_check import find_chromium
+
+    if find_chromium() is None:
+        pytest.skip("no Chromium executable found (GRASPBENCH_CHROMIUM, /usr/bin/chromium, PATH); "
+                    "install Debian's `chromium` package (.ci/run does)")
+
+
+def test_site_in_headless_chromium(committed_site, tmp_path):
+    """The index and one method page open without console errors, failed requests, broken images or
+    links; clicking a header sorts the leaderboard. Screenshots: tmp, and GRASPBENCH_SCREENSHOTS if set."""
+    _browser_or_skip()
+    from graspbench.site_check import check_pages, check_site
+
+    shots = Path(os.environ.get("GRASPBENCH_SCREENSHOTS") or tmp_path / "shots")
+    reports = check_site(committed_site, shots)
+    assert len(reports) == 2
+    for rep in reports:
+        assert rep.ok, rep.problems
+        assert rep.screenshot is not None and rep.screenshot.stat().st_size > 20_000
+    index, page = reports
+    assert index.links >= 8 and page.images >= 2
+
+    seen = {}
+
+    def sort_by_force_closure(pg, path):
+        col = [c.strip() for c in pg.eval_on_selector_all("#leaderboard thead th", "hs => hs.map(h => h.textContent)")]
+        i = next(k for k, h in enumerate(col) if h.startswith("avg force closure"))
+        pg.click(f"#leaderboard thead th:nth-child({i + 1})")  # ascending
+        seen["up"] = pg.eval_on_selector_all(f"#leaderboard tbody td:nth-child({i + 1})",
+                                             "cs => cs.map(c => c.getAttribute('data-v'))")
+        pg.click(f"#leaderboard thead th:nth-child({i + 1})")  # descending
+        seen["down"] = pg.eval_on_selector_all(f"#leaderboard tbody td:nth-child({i + 1})",
+                                               "cs => cs.map(c => c.getAttribute('data-v'))")
+
+    (rep,) = check_pages([committed_site.path], actions=sort_by_force_closure)
+    assert rep.ok, rep.problems
+    up = [float(v) for v in seen["up"]]
+    assert up == sorted(up) and len(up) == 10
+    assert [float(v) for v in seen["down"]] == sorted(up, reverse=True)
+
+
+def test_browser_check_catches_broken_pages(tmp_path):
+    """The check can fail: a missing image, a dead link, a missing anchor, an off-line link and a
+    console error are each reported."""
+    _browser_or_skip()
+    from graspbench.site_check import check_pages
+
+    (tmp_path / "ok.html").write_text('<!DOCTYPE html><html><head><link rel="icon" href="data:,"></head>'
+                                      '<body id="top">fine</body></html>')
+    (tmp_path / "bad.html").write_text(
+        '<!DOCTYPE html><html><head><link rel="icon" href="data:,"><title>bad</title></head><body>'
+        '<img src="missing.png"><a href="nope.html">dead</a><a href="ok.html#nowhere">anchor</a>'
+        '<a href="ok.html#top">fine</a><a href="https://example.org/">away</a>'
+        '<script>console.error("deliberate")</script></body></html>')
+    good, bad = check_pages([tmp_path / "ok.html", tmp_path / "bad.html"])
+    assert good.ok, good.problems
+    assert bad.broken_images == ["missing.png"]
+    assert any("missing.png" in f for f in bad.failed_requests)
+    assert "deliberate" in bad.console_errors
+    assert len(bad.broken_links) == 3
+    assert any("nope.html (no such file)" in b for b in bad.broken_links)
+    assert any("no element with id 'nowhere'" in b for b in bad.broken_links)
+    assert any("example.org" in b and "network" in b for b in bad.broken_links)
