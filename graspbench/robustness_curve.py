@@ -312,9 +312,10 @@ def compute_curve(task, method_spec: str, source: GraspSource, cfg: CurveConfig,
 def size_label(curve: dict[str, Any]) -> str:
     """A one-line description of the experiment's size, for plots and pages."""
     z = curve.get("size", {})
+    source = {"chunks": "grasps from the run's evaluation chunks",
+              "recompute": "grasps re-executed, checked against samples.csv"}.get(curve.get("source"), "?")
     return (f"{z.get('grasps', '?')} valid grasps ({z.get('samples_per_object', '?')}/object, "
-            f"{z.get('objects', '?')} objects) × {z.get('perturbations', '?')} copies per scale; "
-            f"grasps from {curve.get('source', '?')}")
+            f"{z.get('objects', '?')} objects) × {z.get('perturbations', '?')} copies per scale; {source}")
 
 
 def plot_curves(curves: list[dict[str, Any]], out: Path, *, title: str | None = None) -> Path:

@@ -64,14 +64,15 @@ document.querySelectorAll("table.sortable").forEach(function (table) {
 """
 
 CSS = """\
-body { font-family: system-ui, -apple-system, "Segoe UI", sans-serif; margin: 0 auto; max-width: 1400px;
+body { font-family: system-ui, -apple-system, "Segoe UI", sans-serif; margin: 0 auto; max-width: 1600px;
        padding: 0 1.2em 3em; color: #1d2125; line-height: 1.45; }
 header { border-bottom: 2px solid #2f6f9f; margin-bottom: 1em; }
 h1 { font-size: 1.5em; margin: 0.6em 0 0.2em; } h2 { font-size: 1.2em; margin-top: 1.8em; color: #2f6f9f; }
 nav a { margin-right: 1em; }
 table { border-collapse: collapse; font-size: 0.85em; margin: 0.6em 0; }
 th, td { border: 1px solid #d5dbe0; padding: 0.25em 0.5em; text-align: right; white-space: nowrap; }
-th { background: #eef3f7; text-align: left; } td.l { text-align: left; }
+th { background: #eef3f7; text-align: left; white-space: normal; vertical-align: bottom; min-width: 3.5em; }
+td.l { text-align: left; }
 div.wide { overflow-x: auto; }
 tfoot td { font-weight: 600; border-top: 2px solid #9aa7b1; }
 table.sortable th { cursor: pointer; user-select: none; }
@@ -362,7 +363,7 @@ def _leaderboard(runs: list[Run]) -> str:
         hands = sorted({r.hand for r in runs if r.task == task})
         entries.append(((task, -PAPER_MEAN["force_closure"], PAPER_NAME),
             f'<tr class="paper"><td class="l">{_e(task)}</td><td class="l">{_e(", ".join(hands))}</td>'
-            f'<td class="l">{_e(PAPER_NAME)}<span class="badge">paper</span></td>'
+            f'<td class="l" title="{_e(PAPER_NAME)}">Schmidt et al. 2018<span class="badge">paper</span></td>'
             + '<td data-v="256">256</td><td data-v="300">300</td>'
             + _td(PAPER_MEAN["valid"], "rate") + _td(PAPER_MEAN["force_closure"], "rate")
             + '<td data-v="">–</td>' + _td(PAPER_MEAN["quality"], "score") + _td(PAPER_MEAN["avpp"], "rate")

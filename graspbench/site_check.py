@@ -85,7 +85,7 @@ def _link_problem(href: str, page: Path, ids_of) -> str | None:
 
 
 def check_pages(pages: list[Path], *, screenshot_dir: Path | None = None, full_page: bool = False,
-                viewport: tuple[int, int] = (1400, 900), timeout_s: float = 30.0,
+                viewport: tuple[int, int] = (1600, 900), timeout_s: float = 30.0,
                 actions=None, image_type: str = "png") -> list[PageReport]:
     """Open each page (a path to an .html file) in headless Chromium and report its problems.
 
