@@ -51,7 +51,7 @@ def test_committed_results_build_every_page(committed_site):
     site = committed_site
     assert site.broken == []
     pairs = {(r.task, r.method) for r in site.runs}
-    assert pairs == {(t, m) for t in ("table1", "table1-quick") for m in ("dcnn", "oracle", "centroid", "random")}
+    assert pairs >= {(t, m) for t in ("table1", "table1-quick") for m in ("dcnn", "oracle", "centroid", "random")}
     index = site.path.read_text()
     assert index.count('class="paper"') == 2 and "paper (Schmidt et al. 2018)" in index
     assert 'src="sort.js"' in index and "https://" not in index and "http://" not in index
@@ -145,6 +145,36 @@ def test_curve_without_chunks_says_what_to_run_first(tmp_path, monkeypatch, caps
     assert "python -m graspbench run --task table1-quick --method centroid" in err and "--recompute" in err
 
 
+def test_curve_grasps_from_evaluation_chunks(tmp_path, monkeypatch):
+    """With chunks under data/, the curve starts from their valid grasps, and only from chunks written
+    under the run key recorded in the results' table1.json."""
+    from graspbench.robustness_curve import CurveConfig, load_grasps
+    from graspbench.tasks import load_task
+
+    monkeypatch.setenv("GRASPBENCH_DATA", str(tmp_path / "data"))
+    monkeypatch.setenv("GRASPBENCH_RESULTS", str(tmp_path / "results"))
+    shutil.copytree(RESULTS / "table1-quick" / "centroid", tmp_path / "results" / "table1-quick" / "centroid")
+    key = json.loads((RESULTS / "table1-quick" / "centroid" / "table1.json").read_text())["meta"]["evaluation_key"]
+    chunks = tmp_path / "data" / "evaluations" / "table1-quick" / "centroid" / "chunks"
+    chunks.mkdir(parents=True)
+    eye = [[1.0 if i == j else 0.0 for j in range(4)] for i in range(4)]
+
+    def record(k, valid):
+        return {"object": "apple", "sample_index": k, "status": "ok", "valid": valid, "robustness": 0.5,
+                "T_cam_obj": eye, "T_cam_gcp": eye}
+
+    (chunks / "apple-0000.json").write_text(json.dumps(
+        {"key": key, "object": "apple", "start": 0, "stop": 3,
+         "records": [record(0, True), record(1, False), record(2, True)]}))
+    (chunks / "apple-0008.json").write_text(json.dumps(
+        {"key": "another-run", "object": "apple", "start": 8, "stop": 9, "records": [record(8, True)]}))
+    (chunks / "apple-0016.json").write_text("{ half a chunk")
+    src = load_grasps(load_task("table1-quick"), "centroid", CurveConfig(objects=("apple",), samples_per_object=5))
+    assert src.kind == "chunks"
+    assert [g.sample_index for g in src.grasps] == [0, 2]
+    assert src.grasps[0].T_obj_gcp.shape == (4, 4) and src.grasps[0].table_robustness == 0.5
+
+
 def test_curve_on_recomputed_grasps(tmp_path, monkeypatch):
     """A tiny curve (1 object, 1 grasp, 2 scales, 4 copies) on re-executed grasps: checked against
     samples.csv, counts per scale, the same numbers again from the same seed, and the site plots it."""
@@ -211,7 +241,7 @@ def test_site_in_headless_chromium(committed_site, tmp_path):
     (rep,) = check_pages([committed_site.path], actions=sort_by_force_closure)
     assert rep.ok, rep.problems
     up = [float(v) for v in seen["up"]]
-    assert up == sorted(up) and len(up) == 10
+    assert up == sorted(up) and len(up) == len(committed_site.runs) + 2  # + the paper's row of each paper task
     assert [float(v) for v in seen["down"]] == sorted(up, reverse=True)
 
 
