@@ -199,6 +199,8 @@ def collect_runs(results_root: Path) -> tuple[list[Run], list[Broken]]:
 
     root = Path(results_root)
     runs, broken = [], []
+    if not root.is_dir():
+        return runs, broken
     for task_dir in sorted(p for p in root.iterdir() if p.is_dir() and p.name not in SKIP_FOLDERS
                            and not p.name.startswith(".")):
         for folder in sorted(p for p in task_dir.iterdir() if p.is_dir() and not p.name.startswith(".")):
@@ -320,10 +322,11 @@ def _plot_bars(run: Run, out: Path) -> Path:
 
 def _resize_examples(src: Path, out: Path) -> Path:
     """examples.png as a JPEG at most `EXAMPLES_WIDTH` px wide (the grid is drawn at 1600 px)."""
+    import io
+
     from PIL import Image
 
     from graspbench.io import atomic_write_bytes
-    import io
 
     with Image.open(src) as im:
         im = im.convert("RGB")
@@ -520,7 +523,7 @@ def _other_protocols(meta: dict[str, Any]) -> list[str]:
     return [p for p in protocol_names() if p != meta.get("protocol")] or ["none"]
 
 
-def _index(runs: list[Run], broken: list[Broken], curve_images: dict[str, str]) -> str:
+def _index(runs: list[Run], broken: list[Broken], curve_images: dict[str, str], notes: list[str]) -> str:
     body = ['<p class="note">Schmidt et al. (ICRA 2018), Table I, reproduced in MuJoCo: every result folder under '
             "<code>results/</code>, means over the evaluation objects. The highlighted row is the paper’s (the mean "
             "of its Table I). Click a column header to sort; click a method for its per-object page. Rebuilt by "
@@ -540,6 +543,7 @@ def _index(runs: list[Run], broken: list[Broken], curve_images: dict[str, str]) 
     else:
         body.append('<p class="note">No robustness_curve.json in any result folder yet: <code>python -m graspbench '
                     "robustness-curve --task TASK --method METHOD</code>.</p>")
+    body += [f'<p class="broken">{_e(n)}</p>' for n in notes]
     body.append('<h2 id="broken">Result folders that could not be read</h2>')
     if broken:
         body.append('<table id="broken-table"><thead><tr><th>folder</th><th>reason</th></tr></thead><tbody>'
@@ -598,15 +602,15 @@ def build_site(results_root: Path | None = None, out: Path | None = None) -> Sit
                 files.append(Path(shutil.copyfile(run.folder / name, d / name)))
                 images["files"].append(rel + name)
         files.append(atomic_write_text(out / run.page, _run_page(run, images)))
-    curve_images = {}
+    curve_images, notes = {}, []
     for task in sorted({r.task for r in runs if r.curve is not None}):
         curves = [r.curve for r in sorted(runs, key=lambda r: r.method) if r.task == task and r.curve is not None]
         try:
             name = f"curves-{task}.png"
             files.append(plot_curves(curves, out / name, title=f"Robustness curves — {task}"))
             curve_images[task] = name
-        except Exception:
-            pass
-    index = atomic_write_text(out / "index.html", _index(runs, broken, curve_images))
+        except Exception as exc:
+            notes.append(f"{task}: robustness curves not drawn: {type(exc).__name__}: {exc}")
+    index = atomic_write_text(out / "index.html", _index(runs, broken, curve_images, notes))
     files.append(index)
     return SiteResult(index, runs, broken, files)

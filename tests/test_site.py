@@ -267,3 +267,9 @@ def test_browser_check_catches_broken_pages(tmp_path):
     assert any("nope.html (no such file)" in b for b in bad.broken_links)
     assert any("no element with id 'nowhere'" in b for b in bad.broken_links)
     assert any("example.org" in b and "network" in b for b in bad.broken_links)
+
+
+def test_no_results_folder_gives_an_empty_site(tmp_path):
+    site = build_site(tmp_path / "no-such-results", tmp_path / "site")
+    assert site.runs == [] and site.broken == []
+    assert "No robustness_curve.json" in site.path.read_text()
