@@ -94,6 +94,31 @@ class GraspScorer:
         return bool(is_force_closure(self._main.wrenches(P, N), p.fc_tol))
 
 
+    def force_closure_many(self, points: list[np.ndarray], normals: list[np.ndarray]) -> np.ndarray:
+        """`force_closure_points` for many contact sets at once: `(len(points),)` bool. The Simox
+        wrenches of all sets are built in one vectorised call (row by row the same numbers as one
+        set at a time), then each set is decided."""
+        out = np.zeros(len(points), dtype=bool)
+        p = self.protocol
+        if p.measure != "simox":
+            for i, (P, N) in enumerate(zip(points, normals)):
+                out[i] = self.force_closure_points(P, N)
+            return out
+        counts = [len(P) for P in points]
+        if not sum(counts):
+            return out
+        W = simox_contact_wrenches(np.concatenate([P for P in points if len(P)]),
+                                   np.concatenate([N for N in normals if len(N)]),
+                                   self._simox_centre, self._simox_extent, None, p.mu, p.cone_edges, p.simox_cone)
+        start = 0
+        for i, c in enumerate(counts):
+            rows = c * p.cone_edges
+            if c:
+                out[i] = simox_force_closure(W[start:start + rows])
+            start += rows
+        return out
+
+
 def simox_force_closure(W: np.ndarray, slack: float = SIMOX_FC_SLACK) -> bool:
     """Simox's force-closure flag without its hull: distance(origin, conv(W)) <= `slack`.
 
@@ -251,9 +276,9 @@ def evaluate_robustness(scene: HandScene, scorer: GraspScorer, T_obj_gcp, presha
         collision[:] = batch.initial_collision
         order = engine.links_by_name
         touching, points, normals = batch.touching[:, order], batch.contact_point[:, order], batch.contact_normal[:, order]
-        for i in np.flatnonzero(~collision):
-            k = touching[i]
-            fc[i] = scorer.force_closure_points(points[i, k], normals[i, k])
+        free = np.flatnonzero(~collision)
+        fc[free] = scorer.force_closure_many([points[i, touching[i]] for i in free],
+                                             [normals[i, touching[i]] for i in free])
     else:
         for i in range(n):
             scene.set_gcp_pose(poses[i])

@@ -36,6 +36,7 @@ from graspbench.sim.mjffi import call_collider, call_geom_distance, call_model_d
 CLEAR = 1e-5  # m: a pair whose distance bound is above this certainly does not penetrate
 DIST_CAP = 0.05  # m: distances are asked for up to this
 _NEVER = -(1 << 60)
+_FOREVER = 1 << 40
 
 
 @njit(cache=True)
@@ -137,47 +138,59 @@ def _moved(g, ref_pose, p, o, geom_vert_ptr, geom_vert, gxpos, gxmat):
 def _obb_gap(g, h, gxpos, gxmat, aabb):
     """A lower bound (m) on the distance between geoms `g` and `h`: the largest separation of their
     oriented bounding boxes (MuJoCo's `geom_aabb`, geom frame) over the 15 axes of the separating
-    axis test. Negative when the boxes overlap."""
-    ca = np.empty(3)
-    cb = np.empty(3)
-    for i in range(3):
-        ca[i] = gxpos[g, i] + gxmat[g, 3 * i] * aabb[g, 0] + gxmat[g, 3 * i + 1] * aabb[g, 1] + gxmat[g, 3 * i + 2] * aabb[g, 2]
-        cb[i] = gxpos[h, i] + gxmat[h, 3 * i] * aabb[h, 0] + gxmat[h, 3 * i + 1] * aabb[h, 1] + gxmat[h, 3 * i + 2] * aabb[h, 2]
-    d0, d1, d2 = cb[0] - ca[0], cb[1] - ca[1], cb[2] - ca[2]
-    best = -np.inf
-    # C[i, j] = a_i . b_j (a_i, b_j: box axes = columns of the rotation matrices)
-    C = np.empty((3, 3))
-    for i in range(3):
-        for j in range(3):
-            C[i, j] = gxmat[g, i] * gxmat[h, j] + gxmat[g, 3 + i] * gxmat[h, 3 + j] + gxmat[g, 6 + i] * gxmat[h, 6 + j]
-    ta = np.empty(3)
-    tb = np.empty(3)
-    for i in range(3):
-        ta[i] = d0 * gxmat[g, i] + d1 * gxmat[g, 3 + i] + d2 * gxmat[g, 6 + i]
-        tb[i] = d0 * gxmat[h, i] + d1 * gxmat[h, 3 + i] + d2 * gxmat[h, 6 + i]
-    for i in range(3):  # axes of g
-        r = aabb[g, 3 + i] + aabb[h, 3] * abs(C[i, 0]) + aabb[h, 4] * abs(C[i, 1]) + aabb[h, 5] * abs(C[i, 2])
-        gap = abs(ta[i]) - r
-        if gap > best:
-            best = gap
-    for j in range(3):  # axes of h
-        r = aabb[h, 3 + j] + aabb[g, 3] * abs(C[0, j]) + aabb[g, 4] * abs(C[1, j]) + aabb[g, 5] * abs(C[2, j])
-        gap = abs(tb[j]) - r
-        if gap > best:
-            best = gap
-    for i in range(3):  # a_i x b_j
-        i1, i2 = (i + 1) % 3, (i + 2) % 3
-        for j in range(3):
-            j1, j2 = (j + 1) % 3, (j + 2) % 3
-            s2 = 1.0 - C[i, j] * C[i, j]
-            if s2 < 1e-12:
-                continue  # parallel axes: covered by the face axes
-            ra = aabb[g, 3 + i1] * abs(C[i2, j]) + aabb[g, 3 + i2] * abs(C[i1, j])
-            rb = aabb[h, 3 + j1] * abs(C[i, j2]) + aabb[h, 3 + j2] * abs(C[i, j1])
-            gap = (abs(ta[i2] * C[i1, j] - ta[i1] * C[i2, j]) - ra - rb) / math.sqrt(s2)
-            if gap > best:
-                best = gap
+    axis test. Negative when the boxes overlap. (Scalars only: no allocation in the hot loop.)"""
+    A = gxmat[g]
+    B = gxmat[h]
+    ga, ha = aabb[g], aabb[h]
+    d0 = (gxpos[h, 0] + B[0] * ha[0] + B[1] * ha[1] + B[2] * ha[2]) - (gxpos[g, 0] + A[0] * ga[0] + A[1] * ga[1] + A[2] * ga[2])
+    d1 = (gxpos[h, 1] + B[3] * ha[0] + B[4] * ha[1] + B[5] * ha[2]) - (gxpos[g, 1] + A[3] * ga[0] + A[4] * ga[1] + A[5] * ga[2])
+    d2 = (gxpos[h, 2] + B[6] * ha[0] + B[7] * ha[1] + B[8] * ha[2]) - (gxpos[g, 2] + A[6] * ga[0] + A[7] * ga[1] + A[8] * ga[2])
+    ea0, ea1, ea2 = ga[3], ga[4], ga[5]
+    eb0, eb1, eb2 = ha[3], ha[4], ha[5]
+    # C[i][j] = a_i . b_j, with a_i, b_j the boxes' axes (columns of the rotation matrices)
+    c00 = A[0] * B[0] + A[3] * B[3] + A[6] * B[6]
+    c01 = A[0] * B[1] + A[3] * B[4] + A[6] * B[7]
+    c02 = A[0] * B[2] + A[3] * B[5] + A[6] * B[8]
+    c10 = A[1] * B[0] + A[4] * B[3] + A[7] * B[6]
+    c11 = A[1] * B[1] + A[4] * B[4] + A[7] * B[7]
+    c12 = A[1] * B[2] + A[4] * B[5] + A[7] * B[8]
+    c20 = A[2] * B[0] + A[5] * B[3] + A[8] * B[6]
+    c21 = A[2] * B[1] + A[5] * B[4] + A[8] * B[7]
+    c22 = A[2] * B[2] + A[5] * B[5] + A[8] * B[8]
+    a00, a01, a02, a10, a11, a12, a20, a21, a22 = (abs(c00), abs(c01), abs(c02), abs(c10), abs(c11), abs(c12),
+                                                   abs(c20), abs(c21), abs(c22))
+    t0 = d0 * A[0] + d1 * A[3] + d2 * A[6]
+    t1 = d0 * A[1] + d1 * A[4] + d2 * A[7]
+    t2 = d0 * A[2] + d1 * A[5] + d2 * A[8]
+    u0 = d0 * B[0] + d1 * B[3] + d2 * B[6]
+    u1 = d0 * B[1] + d1 * B[4] + d2 * B[7]
+    u2 = d0 * B[2] + d1 * B[5] + d2 * B[8]
+    best = abs(t0) - (ea0 + eb0 * a00 + eb1 * a01 + eb2 * a02)
+    best = max(best, abs(t1) - (ea1 + eb0 * a10 + eb1 * a11 + eb2 * a12))
+    best = max(best, abs(t2) - (ea2 + eb0 * a20 + eb1 * a21 + eb2 * a22))
+    best = max(best, abs(u0) - (eb0 + ea0 * a00 + ea1 * a10 + ea2 * a20))
+    best = max(best, abs(u1) - (eb1 + ea0 * a01 + ea1 * a11 + ea2 * a21))
+    best = max(best, abs(u2) - (eb2 + ea0 * a02 + ea1 * a12 + ea2 * a22))
+    # a_i x b_j: separation |t_{i+2} C_{i+1,j} - t_{i+1} C_{i+2,j}| - radii, over |a_i x b_j|
+    best = max(best, _edge_gap(t2 * c10 - t1 * c20, ea1 * a20 + ea2 * a10, eb1 * a02 + eb2 * a01, c00))
+    best = max(best, _edge_gap(t2 * c11 - t1 * c21, ea1 * a21 + ea2 * a11, eb0 * a02 + eb2 * a00, c01))
+    best = max(best, _edge_gap(t2 * c12 - t1 * c22, ea1 * a22 + ea2 * a12, eb0 * a01 + eb1 * a00, c02))
+    best = max(best, _edge_gap(t0 * c20 - t2 * c00, ea0 * a20 + ea2 * a00, eb1 * a12 + eb2 * a11, c10))
+    best = max(best, _edge_gap(t0 * c21 - t2 * c01, ea0 * a21 + ea2 * a01, eb0 * a12 + eb2 * a10, c11))
+    best = max(best, _edge_gap(t0 * c22 - t2 * c02, ea0 * a22 + ea2 * a02, eb0 * a11 + eb1 * a10, c12))
+    best = max(best, _edge_gap(t1 * c00 - t0 * c10, ea0 * a10 + ea1 * a00, eb1 * a22 + eb2 * a21, c20))
+    best = max(best, _edge_gap(t1 * c01 - t0 * c11, ea0 * a11 + ea1 * a01, eb0 * a22 + eb2 * a20, c21))
+    best = max(best, _edge_gap(t1 * c02 - t0 * c12, ea0 * a12 + ea1 * a02, eb0 * a21 + eb1 * a20, c22))
     return best - 1e-12
+
+
+@njit(cache=True)
+def _edge_gap(proj, ra, rb, cij):
+    """Separation along a_i x b_j (|a_i x b_j| = sqrt(1 - C_ij^2)); none for (nearly) parallel axes."""
+    s2 = 1.0 - cij * cij
+    if s2 < 1e-12:
+        return -np.inf
+    return (abs(proj) - ra - rb) / math.sqrt(s2)
 
 
 @njit(cache=True)
@@ -250,7 +263,9 @@ def close_batch(fn, M, D, qpos, xpos, xquat, xmat, gxpos, gxmat, geom_rbound, ge
     state = np.zeros(P, dtype=np.int8)  # 0 unknown, 1 clear at `ref`, 2 penetrating at `ref`
     ref_pose = np.empty((P, 24))  # both geoms' poses (xpos, xmat) at `ref`
     sep = np.empty((P, 4))  # unit n (g towards h) and min over h of n.y: h lies in {y: n.y >= sep[3]}
+    #                         (sep[3]: -inf none, +inf not computed yet)
     free_until = np.empty(nA, dtype=np.int64)
+    pair_until = np.empty(P, dtype=np.int64)  # a pair is certainly clear at checks up to this iteration
     done = np.zeros(nA, dtype=np.bool_)
     nL = touch.shape[1]
     hit_link = np.zeros(nL, dtype=np.bool_)
@@ -290,6 +305,7 @@ def close_batch(fn, M, D, qpos, xpos, xquat, xmat, gxpos, gxmat, geom_rbound, ge
                 continue
         state[:] = 0
         free_until[:] = _NEVER
+        pair_until[:] = _NEVER
         tick = 0
         rounds = 0
         total = 0
@@ -321,10 +337,14 @@ def close_batch(fn, M, D, qpos, xpos, xquat, xmat, gxpos, gxmat, geom_rbound, ge
                         if tick > free_until[a]:
                             stats[n, 7] += 1
                             # ---- the check of actor a at the tentative joints
-                            lbmin = np.inf
+                            window = _FOREVER
                             for p in range(actor_pairs[a, 0], actor_pairs[a, 1]):
                                 if hit and pair_i[p, 4] == 0:
                                     break  # object pairs come first: the answer is known
+                                if pair_until[p] >= tick:  # certainly clear until then (see below)
+                                    if pair_until[p] - tick < window:
+                                        window = pair_until[p] - tick
+                                    continue
                                 same = state[p] != 0
                                 if same:
                                     for t in range(K):
@@ -358,6 +378,9 @@ def close_batch(fn, M, D, qpos, xpos, xquat, xmat, gxpos, gxmat, geom_rbound, ge
                                                 lb -= _moved(h, ref_pose, p, 12, geom_vert_ptr, geom_vert, gxpos, gxmat)
                                             elif sep[p, 3] > -np.inf:
                                                 # h is static: the gap to the plane that bounds it along sep[p, :3]
+                                                if sep[p, 3] == np.inf:  # that plane, once per exact answer
+                                                    sep[p, 3] = -_support_neg(h, sep, p, geom_vert_ptr, geom_vert,
+                                                                              gxpos, gxmat)
                                                 lb2 = sep[p, 3] - _support(g, sep, p, geom_vert_ptr, geom_vert, gxpos, gxmat)
                                                 if lb2 > lb:
                                                     lb = lb2
@@ -408,8 +431,9 @@ def close_batch(fn, M, D, qpos, xpos, xquat, xmat, gxpos, gxmat, geom_rbound, ge
                                                 lb = -1.0
                                             if (not pen and sep[p, 3] == 0.0 and not pair_i[p, 6]
                                                     and geom_vert_ptr[h + 1] > geom_vert_ptr[h]):
-                                                # the plane through h's extreme point along -sep: h lies beyond it
-                                                sep[p, 3] = -_support_neg(h, sep, p, geom_vert_ptr, geom_vert, gxpos, gxmat)
+                                                # the plane through h's extreme point along -sep (h lies beyond
+                                                # it) is computed when first needed (h is static meanwhile)
+                                                sep[p, 3] = np.inf
                                             else:
                                                 sep[p, 3] = -np.inf
                                             dref[p] = lb
@@ -429,18 +453,20 @@ def close_batch(fn, M, D, qpos, xpos, xquat, xmat, gxpos, gxmat, geom_rbound, ge
                                     hit = True
                                     if pair_i[p, 4] == 1:
                                         hit_link[pair_i[p, 5]] = True
-                                elif pair_f[p, 2] > 0:
-                                    x = (lb - CLEAR) / pair_f[p, 2]
-                                    if x < lbmin:
-                                        lbmin = x
-                            if not hit:
-                                # every pair stays clear while each of its joints takes < lbmin steps
-                                if lbmin > 1e9:
-                                    free_until[a] = tick + (1 << 40)
                                 else:
-                                    free = int(math.floor(lbmin)) - 2
+                                    # the pair stays clear while each of its joints takes fewer than
+                                    # (lb - CLEAR) / rate more steps; checked at iteration tick + k, a
+                                    # joint has stepped at most k + 1 times since now
+                                    free = _FOREVER
+                                    if pair_f[p, 2] > 0:
+                                        x = (lb - CLEAR) / pair_f[p, 2]
+                                        free = int(math.floor(x)) - 2 if x < 1e9 else _FOREVER
                                     if free >= 1:
-                                        free_until[a] = tick + free
+                                        pair_until[p] = tick + free
+                                    if free < window:
+                                        window = free
+                            if not hit and window >= 1:
+                                free_until[a] = tick + window
                         if hit:
                             q[j] = old
                             qpos[qadr[j]] = old
@@ -474,8 +500,11 @@ def close_batch(fn, M, D, qpos, xpos, xquat, xmat, gxpos, gxmat, geom_rbound, ge
                     dx = gxpos[g, 0] - gxpos[h, 0]
                     dy = gxpos[g, 1] - gxpos[h, 1]
                     dz = gxpos[g, 2] - gxpos[h, 2]
-                    if math.sqrt(dx * dx + dy * dy + dz * dz) - geom_rbound[g] - geom_rbound[h] > contact_distance + 1e-6:
-                        continue  # mj_geomDistance would answer `contact_distance`
+                    limit = best if found else contact_distance  # farther cannot win (or count)
+                    if math.sqrt(dx * dx + dy * dy + dz * dz) - geom_rbound[g] - geom_rbound[h] > limit + 1e-6:
+                        continue  # mj_geomDistance would answer `contact_distance`, or lose to `best`
+                    if _obb_gap(g, h, gxpos, gxmat, geom_aabb) > limit + 1e-6:
+                        continue
                     queries += 1
                     dist = call_geom_distance(dist_fn, M, D, g, h, contact_distance, fromto_addr)
                     if dist >= contact_distance or (found and not dist < best):
