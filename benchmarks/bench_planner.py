@@ -10,6 +10,10 @@ For three objects (the procedural box `box_tall`, the YCB bleach bottle `bleach`
   grasps; Simox computes it for every contact set with ≥ 2 contacts (the baseline, estimated from the
   measured cost per quality call times the calls that were skipped).
 
+* before/after the evaluation engine: the same attempts with `closing_method = "naive"` (Simox's
+  stepping, the planner's closing before the engine) and `"engine"`, in the same run: attempts/s of
+  each and whether every attempt's outcome and grasp are identical.
+
 Prints a table and writes results/benchmarks/planner.json.
 
     python benchmarks/bench_planner.py [--grasps 250] [--preset default] [--seed 0] [--objects ...]
@@ -93,15 +97,33 @@ def main() -> None:
                 "accepted_per_second_per_core": r.accepted / r.seconds if r.seconds else 0.0,
                 "coverage": r.coverage, "outcomes": r.outcomes, "profile": prof,
             }  # fmt: skip
+            # before/after the engine: the same attempts closed both ways
+            runs = {}
+            for method in ("naive", "engine"):
+                pl = GraspPlanner.from_names("armar3_right", name, cfg.with_(closing_method=method))
+                t1 = time.process_time()
+                res = pl.run(args.seed, 20_000, 20_000 + args.profile_attempts)
+                runs[method] = (time.process_time() - t1, res)
+            same = all(a.outcome == b.outcome and (a.grasp is None) == (b.grasp is None)
+                       and (a.grasp is None or (a.grasp["joints"] == b.grasp["joints"]).all())
+                       for a, b in zip(runs["naive"][1], runs["engine"][1]))
+            rec["closing_methods"] = {
+                "attempts": args.profile_attempts, "identical": bool(same),
+                "naive_attempts_per_cpu_second": args.profile_attempts / runs["naive"][0],
+                "engine_attempts_per_cpu_second": args.profile_attempts / runs["engine"][0],
+                "speedup": runs["naive"][0] / runs["engine"][0]}
             out["objects"][name] = rec
             p = prof
             rows.append([name, f"{rec['attempts_per_second_per_core']:.0f}", f"{rec['accepted_per_second_per_core']:.1f}",
                          f"{100 * r.acceptance_rate:.0f}", f"{wall:.1f}", f"{r.accepted}/{r.attempts}",
                          f"{p.get('retreat', {}).get('ms_per_call', 0):.1f}", f"{p.get('closing', {}).get('ms_per_call', 0):.1f}",
                          f"{p.get('quality', {}).get('ms_per_call', 0):.1f}",
-                         f"{100 * p['saved_by_force_closure_first_s'] / p['baseline_quality_for_every_contact_set_s']:.0f}"])
+                         f"{100 * p['saved_by_force_closure_first_s'] / p['baseline_quality_for_every_contact_set_s']:.0f}",
+                         f"{rec['closing_methods']['naive_attempts_per_cpu_second']:.0f}",
+                         f"{rec['closing_methods']['engine_attempts_per_cpu_second']:.0f}",
+                         f"{rec['closing_methods']['speedup']:.1f}x {'=' if rec['closing_methods']['identical'] else 'DIFFER'}"])
     header = ["object", "attempts/s", "accepted/s", "accept %", f"s to {args.grasps}", "grasps/attempts",
-              "retreat ms", "closing ms", "quality ms", "FC-first saves %"]
+              "retreat ms", "closing ms", "quality ms", "FC-first saves %", "naive att/s", "engine att/s", "engine"]
     widths = [max(len(str(x[i])) for x in [header, *rows]) for i in range(len(header))]
     for k, row in enumerate([header, *rows]):
         print("  ".join(str(c).rjust(w) for c, w in zip(row, widths)))

@@ -162,7 +162,7 @@ def needed_stages(task, method: str) -> list[str]:
     return stages + ["evaluate"]
 
 
-def run_available_stages(task: str = "table1-quick", method: str = "dcnn", workers: int | None = None,
+def run_available_stages(task: str = "table1", method: str = "dcnn", workers: int | None = None,
                          command: str | None = None) -> int:
     """`python -m graspbench run`: every stage the task and method need, in order, each resuming."""
     from graspbench.tasks import load_task

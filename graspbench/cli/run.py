@@ -1,7 +1,8 @@
 """`python -m graspbench run`: reproduce Table I for a task and method, running whatever stages are missing.
 
-    python -m graspbench run                                  # table1-quick, the shipped DCNN
-    python -m graspbench run --task table1 --method oracle    # the full protocol, another method
+    python -m graspbench run                                  # table1 (the paper's protocol), the shipped DCNN
+    python -m graspbench run --task table1-quick              # the same code path reduced: a smoke run
+    python -m graspbench run --task table1 --method oracle    # another method
     python -m graspbench run --method mypkg.mymodule:MyMethod # your own GraspMethod
 
 Results: results/<task>/<method>/table1.md (.csv, .json), samples.csv, examples.png, provenance.json,
@@ -14,8 +15,10 @@ import argparse
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("run", help="reproduce Table I: run the missing stages of a task (default: table1-quick)")
-    p.add_argument("--task", default="table1-quick", help="a task name (tasks/NAME.toml) or path (default: table1-quick)")
+    p = sub.add_parser("run", help="reproduce Table I: run the missing stages of a task (default: table1)")
+    p.add_argument("--task", default="table1",
+                   help="a task name (tasks/NAME.toml) or path (default: table1, the paper's full protocol; "
+                        "table1-quick is the reduced smoke task)")
     p.add_argument("--method", default="dcnn",
                    help="dcnn, dcnn:CHECKPOINT, oracle, centroid, random, or package.module:Class (default: dcnn)")
     p.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
