@@ -440,13 +440,17 @@ def versions() -> dict[str, str]:
 
 def evaluate(task, method_spec: str = "dcnn", *, workers: int | None = None, method=None,
              progress: Callable[[EvalProgress], None] | None = None, max_chunks: int | None = None,
-             command: str | None = None, write_results: bool = True) -> EvalResult:
+             command: str | None = None, write_results: bool = True, backend=None) -> EvalResult:
     """Run (or resume) the evaluation of `method_spec` on `task`; write the results folder.
 
     `method`: an already built GraspMethod instead of loading `method_spec` (tests; used in-process
-    only: workers=1). `max_chunks`: stop after that many new chunks (tests of resumption; the table
-    is then not written and `table` is empty)."""
+    only on the local backend: workers=1; on Ray it is pickled and sent to the workers). `max_chunks`:
+    stop after that many new chunks (tests of resumption; the table is then not written and `table`
+    is empty). `backend`: where chunks run — "local" (default: `workers` processes), "ray", or a
+    `graspbench.workunits.Backend` (e.g. a RayBackend with an address); connected before anything is
+    written, so an unreachable cluster leaves no output."""
     from graspbench.methods.registry import load_method, method_slug
+    from graspbench.workunits import make_backend
 
     t0 = time.perf_counter()
     cfg = EvaluationConfig.from_section(task.config.get("evaluation"), f"{task.path}: [evaluation]")
@@ -457,16 +461,23 @@ def evaluate(task, method_spec: str = "dcnn", *, workers: int | None = None, met
     folder = results_folder(task.name, slug)
     work = work_dir(task.name, slug)
     workers = max(1, int(workers)) if workers is not None else max(1, min(os.cpu_count() or 1, 8))
+    be = make_backend(backend, workers)
+    if be.name != "local":
+        be.start()  # an unreachable cluster fails here, before any folder is made
+        workers = be.workers
     try:
         with folder_lock(folder), folder_lock(work):
             return _evaluate_locked(task, method_spec, method, cfg, key, fp, folder, work, workers, progress,
-                                    max_chunks, command, write_results, t0)
+                                    max_chunks, command, write_results, t0, be)
     except LockedError as exc:
         raise EvaluationError(f"{exc}; wait for it to finish (two runs on one results folder would corrupt it)") from exc
+    finally:
+        if be is not backend:  # made here from a name: a Ray cluster started for this call stops with it
+            be.close()
 
 
 def _evaluate_locked(task, method_spec, method, cfg, key, fp, folder, work, workers, progress, max_chunks, command,
-                     write_results, t0) -> EvalResult:
+                     write_results, t0, be=None) -> EvalResult:
     objects = list(task.config["objects"]["eval"])
     plan = [(o, s, min(s + cfg.chunk_size, cfg.samples_per_object))
             for o in objects for s in range(0, cfg.samples_per_object, cfg.chunk_size)]
@@ -502,7 +513,8 @@ def _evaluate_locked(task, method_spec, method, cfg, key, fp, folder, work, work
         emit("chunk", c["object"])
 
     emit("start")
-    in_process = workers == 1 or len(jobs) <= 1
+    local = be is None or be.name == "local"
+    in_process = local and (workers == 1 or len(jobs) <= 1)
     if jobs and in_process:
         from graspbench.render import select_backend
 
@@ -522,8 +534,10 @@ def _evaluate_locked(task, method_spec, method, cfg, key, fp, folder, work, work
             _WORKER["notify"] = None
             _close_objects()
             _WORKER["context"] = None
-    elif jobs:
+    elif jobs and local:
         _run_pool(jobs, workers, state, finished, emit)
+    elif jobs:
+        _run_units(be, jobs, task, method, state, finished, emit)
     complete = len(chunks) == len(plan)
     if not complete or not write_results:
         return EvalResult(folder, {}, {}, state["new"], kept, time.perf_counter() - t0)
@@ -537,7 +551,7 @@ def _evaluate_locked(task, method_spec, method, cfg, key, fp, folder, work, work
         "commit": git_commit(), "versions": versions(),
         "command": command or f"python -m graspbench run --task {task.name} --method {method_spec}",
         "seconds": round(compute, 1), "wall_seconds_this_run": round(time.perf_counter() - t0, 1),
-        "workers": workers, "machine": {"cpus": os.cpu_count(), "platform": platform.platform()},
+        "workers": workers, "backend": be.name if be is not None else "local", "machine": {"cpus": os.cpu_count(), "platform": platform.platform()},
         "date": time.strftime("%Y-%m-%d"),
     }
     files = write_results_folder(folder, records, objects, cfg, meta, task)
@@ -633,3 +647,37 @@ def _run_pool(jobs, workers: int, state, finished, emit) -> None:
         state["new"] += n
 
     run_pool(evaluate_chunk, jobs, workers, select_backend(), _worker_init, finished, counted, lambda: emit("sample"))
+
+
+def _run_units(be, jobs, task, method, state, finished, emit) -> None:
+    """The chunks on a remote backend (Ray): the hand, the evaluation objects (asset folders and
+    convex decompositions) and the method (pickled once, what `evaluate` loaded) travel with the units;
+    workers write nothing, `finished` writes each chunk here."""
+    from graspbench.render import backend_env, select_backend
+    from graspbench.workunits import Shipment, check_picklable, ship_hand, ship_objects
+
+    objects = list(dict.fromkeys(j["object"] for j in jobs))
+    _preload_method(method, objects)
+    check_picklable(method, f"method {jobs[0]['method']!r} ({type(method).__name__})")
+    ship = Shipment(shared={"method_object": method})
+    ship_hand(ship, task.config["hand"])
+    ship_objects(ship, objects)
+
+    def counted(n: int) -> None:
+        state["done"] += n
+        state["new"] += n
+
+    be.map(evaluate_chunk, jobs, finished=finished, counted=counted, count=lambda c: len(c["records"]),
+           tick=lambda: emit("sample"), env=backend_env(select_backend()), ship=ship)
+
+
+def _preload_method(method, objects) -> None:
+    """Data a method reads lazily from this machine's folders, read here so that it travels with it
+    (the oracle's grasp databases; a missing one stays missing and fails on the worker)."""
+    poses = getattr(method, "poses", None)
+    if callable(poses) and hasattr(method, "_poses"):
+        for o in objects:
+            try:
+                poses(o)
+            except Exception:  # noqa: BLE001 - recorded per sample by the worker, as locally
+                pass

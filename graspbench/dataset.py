@@ -454,7 +454,10 @@ def _sampler(job: dict[str, Any]) -> ObjectSampler:
     geom = ObjectGeometry.load(job["object"])
     if geom.mesh_sha256 != job["mesh_sha256"]:
         raise DatasetError(f"{job['object']}: its mesh changed while the dataset was being built")
-    db = read_db(job["db_path"])
+    db_file = Path(job["db_path"])
+    if not db_file.is_absolute():  # relative to the data folder (a Ray worker's is a copy of the driver's)
+        db_file = paths.data_dir() / db_file
+    db = read_db(db_file)
     if db.payload_sha256 != job["db_sha256"]:
         raise DatasetError(f"{job['db_path']}: the grasp database changed while the dataset was being built")
     c = job["camera"]
@@ -468,8 +471,10 @@ def _sampler(job: dict[str, Any]) -> ObjectSampler:
 
 
 def generate_shard(job: dict[str, Any]) -> dict[str, Any]:
-    """Make and write one shard (atomically) from a job dict built by `build_dataset` (object, shard
-    index, sample range, config, grasp database, output path). Returns the shard's manifest entry."""
+    """Make one shard from a job dict built by `build_dataset` (object, shard index, sample range,
+    config, grasp database, output name). Returns the shard's manifest entry with its file's bytes
+    under "data": the process that owns the dataset folder writes it (`write_shard`), so a worker on
+    another machine needs no shared filesystem."""
     t0 = time.perf_counter()
     sampler = _sampler(job)
     samples = []
@@ -486,7 +491,6 @@ def generate_shard(job: dict[str, Any]) -> dict[str, Any]:
                      job["db_sha256"])
     data = npz_bytes(A)
     out = Path(job["path"])
-    atomic_write_bytes(out, data)
     redraws = np.asarray(A["redraws"]).sum(axis=0)
     return {
         "file": f"shards/{out.name}",
@@ -499,7 +503,17 @@ def generate_shard(job: dict[str, Any]) -> dict[str, Any]:
         "bytes": len(data),
         "redraws": {r: int(v) for r, v in zip(REDRAW_REASONS, redraws)},
         "seconds": round(time.perf_counter() - t0, 3),
+        "data": data,
     }
+
+
+def write_shard(folder: Path, entry: dict[str, Any]) -> dict[str, Any]:
+    """Write the shard an entry of `generate_shard` carries (atomically) under `folder`; returns the
+    entry without its bytes (what the manifest keeps)."""
+    entry = dict(entry)
+    data = entry.pop("data")
+    atomic_write_bytes(folder / entry["file"], data)
+    return entry
 
 
 def _worker_init(env: dict[str, str], q) -> None:
@@ -554,7 +568,7 @@ class BuildResult:
         return int(self.manifest["counts"]["samples"])
 
 
-def _grasp_databases(task, plan_missing: bool, progress, t0: float) -> tuple[dict[str, Any], list[str]]:
+def _grasp_databases(task, plan_missing: bool, progress, t0: float, be=None) -> tuple[dict[str, Any], list[str]]:
     """Per training object: its database path, checksum and grasp count; plans missing ones first."""
     from graspbench.grasp_db import db_path, read_db
 
@@ -585,7 +599,8 @@ def _grasp_databases(task, plan_missing: bool, progress, t0: float) -> tuple[dic
                                        message=f"  [{e.objects_done}/{e.objects_total}] {r.object}: {r.accepted} grasps, "
                                                f"{r.attempts} attempts, {r.seconds:.1f} s ({r.status})"))
 
-        results = plan_objects(missing, hand=hand, config=planner_config(planner), seed=planner["seed"], progress=relay)
+        results = plan_objects(missing, hand=hand, config=planner_config(planner), seed=planner["seed"], progress=relay,
+                               backend=be if be is not None and be.name != "local" else None)
         empty = [r.object for r in results if r.accepted == 0]
         if empty:
             raise DatasetError(f"the planner found no grasp for {', '.join(empty)} (hand {hand}); "
@@ -687,7 +702,7 @@ def _shard_plan(task) -> list[tuple[str, int, int, int]]:
 
 
 def build_dataset(task, *, workers: int | None = None, progress: Callable[[BuildProgress], None] | None = None,
-                  plan_missing: bool = True, max_shards: int | None = None) -> BuildResult:
+                  plan_missing: bool = True, max_shards: int | None = None, backend=None) -> BuildResult:
     """Build (or resume) the dataset of `task` under `dataset_dir(task)`; returns a BuildResult.
 
     Grasp databases that are missing are planned first with the task's `[planner]` section
@@ -695,23 +710,33 @@ def build_dataset(task, *, workers: int | None = None, progress: Callable[[Build
     valid are kept; a corrupt or foreign one is rewritten. Each shard is written atomically and the
     manifest after it, so an interrupted build resumes where it stopped. `workers` processes (default:
     all cores; spawn) render in parallel; the output is byte-identical for any number. `max_shards`
-    stops after writing that many new shards (for tests and incremental builds)."""
+    stops after writing that many new shards (for tests and incremental builds). `backend`: "local"
+    (default), "ray" or a `graspbench.workunits.Backend`; shards are byte-identical on either, and
+    missing grasp databases are planned on it too."""
     from graspbench.io import LockedError, folder_lock
+    from graspbench.workunits import make_backend
 
     t0 = time.perf_counter()
     workers = max(1, int(workers)) if workers is not None else max(1, min(os.cpu_count() or 1, 8))
+    be = make_backend(backend, workers)
+    if be.name != "local":
+        be.start()  # an unreachable cluster fails here, before any folder is made
     folder = dataset_dir(task)
     try:
         with folder_lock(folder):
-            return _build_locked(task, folder, workers, progress, plan_missing, max_shards, t0)
+            return _build_locked(task, folder, workers, progress, plan_missing, max_shards, t0, be)
     except LockedError as exc:
         raise DatasetError(str(exc)) from exc
+    finally:
+        if be is not backend:  # made here from a name: a Ray cluster started for this call stops with it
+            be.close()
 
 
-def _build_locked(task, folder: Path, workers: int, progress, plan_missing: bool, max_shards, t0: float) -> BuildResult:
+def _build_locked(task, folder: Path, workers: int, progress, plan_missing: bool, max_shards, t0: float,
+                  be=None) -> BuildResult:
     from graspbench.render import select_backend
 
-    dbs, planned = _grasp_databases(task, plan_missing, progress, t0)
+    dbs, planned = _grasp_databases(task, plan_missing, progress, t0, be)
     geoms = {o: ObjectGeometry.load(o) for o in task.config["objects"]["train"]}
     backend = select_backend()
     fresh = _new_manifest(task, dbs, geoms, backend)
@@ -793,17 +818,19 @@ def _build_locked(task, folder: Path, workers: int, progress, plan_missing: bool
     config_sha = task.stage_hash("dataset")
     for o, i, start, stop in todo:
         jobs.append({"object": o, "shard_index": i, "start": start, "stop": stop, "config_sha": config_sha,
-                     "dataset": cfg["dataset"], "camera": cfg["camera"], "db_path": dbs[o]["path"],
+                     "dataset": cfg["dataset"], "camera": cfg["camera"], "db_path": _data_relative(dbs[o]["path"]),
                      "db_sha256": dbs[o]["sha256"], "grasps": dbs[o]["grasps"], "mesh_sha256": geoms[o].mesh_sha256,
-                     "path": str(shards_dir / shard_name(o, i))})
+                     "path": shard_name(o, i)})
 
     def finished(entry: dict[str, Any]) -> None:
+        entry = write_shard(folder, entry)
         key = (entry["object"], entry["index"])
         entries[key] = entry
         write_manifest(complete=len(entries) == len(plan))
         emit("shard", entry)
 
-    if jobs and workers == 1 and backend == _current_backend():
+    local = be is None or be.name == "local"
+    if jobs and local and workers == 1 and backend == _current_backend():
         last_emit = [0.0]
 
         def notify(n: int) -> None:
@@ -821,13 +848,42 @@ def _build_locked(task, folder: Path, workers: int, progress, plan_missing: bool
         finally:
             _WORKER["notify"] = None
             _close_samplers()
-    elif jobs:
+    elif jobs and local:
         _run_pool(jobs, workers, backend, state, finished, emit)
+    elif jobs:
+        _run_units(be, jobs, task, backend, state, finished, emit)
     state["done"] = sum(e["samples"] for e in entries.values())
     state["new"] = state["done"] - done
     write_manifest(complete=len(entries) == len(plan))
     emit("done")
     return BuildResult(folder, m, len(entries) - kept, kept, rewritten, time.perf_counter() - t0, backend, planned)
+
+
+def _data_relative(path: str) -> str:
+    """A path under the data folder as relative to it (workers resolve it against theirs)."""
+    try:
+        return str(Path(path).resolve().relative_to(paths.data_dir().resolve()))
+    except ValueError:
+        return str(path)
+
+
+def _run_units(be, jobs, task, gl: str, state, finished, emit) -> None:
+    """The shards on a remote backend (Ray): the objects' asset folders and grasp databases travel
+    with the units; each shard's bytes come back and `finished` writes them here."""
+    from graspbench.render import backend_env
+    from graspbench.workunits import Shipment, ship_grasp_dbs, ship_objects
+
+    objects = list(dict.fromkeys(j["object"] for j in jobs))
+    ship = Shipment()
+    ship_objects(ship, objects, hulls=False)  # the visual mesh only: rendering needs no decomposition
+    ship_grasp_dbs(ship, task.config["hand"], objects)
+
+    def counted(n: int) -> None:
+        state["done"] += n
+        state["new"] += n
+
+    be.map(generate_shard, jobs, finished=finished, counted=counted, count=lambda e: e["samples"],
+           tick=lambda: emit("samples"), env=backend_env(gl), ship=ship)
 
 
 def _current_backend() -> str:

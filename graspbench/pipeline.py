@@ -58,7 +58,7 @@ def stage_objects(workers: int | None, names: list[str] | None = None) -> str:
     return f"{len(results)} objects checked and decomposed ({hulls} convex hulls)"
 
 
-def stage_plan(task, workers: int | None, objects: list[str] | None = None) -> str:
+def stage_plan(task, workers: int | None, objects: list[str] | None = None, backend=None) -> str:
     """Fill the grasp databases of `objects` (default: every object the task uses, training and
     evaluation; resumes, seconds when already complete): the dataset's labels and the oracle read them."""
     from graspbench.planner import plan_objects
@@ -79,14 +79,14 @@ def stage_plan(task, workers: int | None, objects: list[str] | None = None) -> s
                  f"({rate:.0f}/s, ~{left:.0f} s left); {ev.object}: {ev.accepted}/{ev.target}")
 
     results = plan_objects(objects, hand=cfg["hand"], config=planner, seed=int(cfg["planner"].get("seed", 0)),
-                           workers=workers, progress=progress)
+                           workers=workers, progress=progress, backend=backend)
     short = [r for r in results if r.accepted < planner.grasps]
     total = sum(r.accepted for r in results)
     note = "; ".join(f"{r.object}: {r.accepted} ({r.message})" for r in short)
     return f"{total} grasps for {len(results)} objects" + (f"; short: {note}" if short else "")
 
 
-def stage_dataset(task, workers: int | None) -> str:
+def stage_dataset(task, workers: int | None, backend=None) -> str:
     """Render the task's training samples (resumes; seconds when already complete)."""
     from graspbench.dataset import build_dataset
 
@@ -100,7 +100,7 @@ def stage_dataset(task, workers: int | None) -> str:
             left = (ev.samples_total - ev.samples_done) / rate if rate > 0 else float("nan")
             _log(f"  dataset: samples {ev.samples_done}/{ev.samples_total} ({rate:.0f}/s, ~{left:.0f} s left)")
 
-    r = build_dataset(task, workers=workers, progress=progress)
+    r = build_dataset(task, workers=workers, progress=progress, backend=backend)
     return f"{r.samples} samples in {r.path} ({r.new_shards} new shards, {r.kept_shards} kept, {r.backend})"
 
 
@@ -124,7 +124,7 @@ def stage_train(task) -> str:
     return f"trained {dcnn_checkpoint(task)!r}"
 
 
-def stage_evaluate(task, method: str, workers: int | None, command: str | None) -> str:
+def stage_evaluate(task, method: str, workers: int | None, command: str | None, backend=None) -> str:
     """The Table I protocol (graspbench.benchmark.evaluate), with a progress line; resumes."""
     from graspbench.benchmark import evaluate
 
@@ -138,7 +138,7 @@ def stage_evaluate(task, method: str, workers: int | None, command: str | None) 
             _log(f"  evaluate {method}: samples {ev.done}/{ev.total} ({ev.rate:.2f}/s"
                  + (f", ~{left / 60:.1f} min left" if left == left else "") + ")")
 
-    r = evaluate(task, method, workers=workers, progress=progress, command=command)
+    r = evaluate(task, method, workers=workers, progress=progress, command=command, backend=backend)
     m = r.table["mean"]
     return (f"{r.new_samples} samples evaluated, {r.kept_samples} kept from an earlier run; mean over objects: valid "
             f"{m['valid']:.0%}, average force closure {m['force_closure']:.0%}, quality {m['quality']:.2f}, AVPP "
@@ -163,21 +163,34 @@ def needed_stages(task, method: str) -> list[str]:
 
 
 def run_available_stages(task: str = "table1-quick", method: str = "dcnn", workers: int | None = None,
-                         command: str | None = None) -> int:
-    """`python -m graspbench run`: every stage the task and method need, in order, each resuming."""
+                         command: str | None = None, backend=None, address: str | None = None) -> int:
+    """`python -m graspbench run`: every stage the task and method need, in order, each resuming.
+    `backend`/`address`: where the plan, dataset and evaluation units run (graspbench.workunits)."""
     from graspbench.tasks import load_task
+    from graspbench.workunits import make_backend
 
     t0 = time.perf_counter()
     spec = load_task(task)
-    _log(f"graspbench run: task {spec.name!r} ({spec.path}, hash {spec.hash[:12]}), method {method!r}")
+    be = make_backend(backend, workers, address)
+    if be.name != "local":
+        be.start()  # Ray: connect (or start a local cluster) once, before any stage writes
+    with be:
+        return _run_stages(spec, method, workers, command, be, t0)
+
+
+def _run_stages(spec, method: str, workers: int | None, command: str | None, be, t0: float) -> int:
+    remote = be if be.name != "local" else None
+    _log(f"graspbench run: task {spec.name!r} ({spec.path}, hash {spec.hash[:12]}), method {method!r}"
+         + (f", backend {be.describe()}" if remote else ""))
     stages = needed_stages(spec, method)
     training = "dataset" in stages
     objects = list(dict.fromkeys(list(spec.config["objects"]["eval"])
                                  + (list(spec.config["objects"]["train"]) if training else [])))
     runners = {"hands": stage_hands, "objects": lambda: stage_objects(workers, objects),
-               "plan": lambda: stage_plan(spec, workers, objects), "dataset": lambda: stage_dataset(spec, workers),
+               "plan": lambda: stage_plan(spec, workers, objects, remote),
+               "dataset": lambda: stage_dataset(spec, workers, remote),
                "train": lambda: stage_train(spec),
-               "evaluate": lambda: stage_evaluate(spec, method, workers, command)}
+               "evaluate": lambda: stage_evaluate(spec, method, workers, command, remote)}
     for i, stage in enumerate(stages, 1):
         t = time.perf_counter()
         _log(f"[{i}/{len(stages)}] {stage} ...")

@@ -426,7 +426,9 @@ _MAX_PLANNERS = 3
 
 def _planner(hand: str, obj: str, config_dict: dict[str, Any]) -> GraspPlanner:
     """A cached planner of this process (workers rebuild scenes from names: MuJoCo does not pickle)."""
-    key = (hand, obj, json.dumps(PlannerConfig.from_dict(config_dict).behaviour(), sort_keys=True))
+    # the asset folder is part of the key: a Ray worker outlives a run, and each run's files are unpacked anew
+    key = (hand, obj, json.dumps(PlannerConfig.from_dict(config_dict).behaviour(), sort_keys=True),
+           os.environ.get("GRASPBENCH_ASSETS", ""), os.environ.get("GRASPBENCH_CACHE", ""))
     if key in _PLANNERS:
         _PLANNERS.move_to_end(key)
         return _PLANNERS[key]
@@ -733,6 +735,7 @@ def plan_objects(
     workers: int | None = None,
     force: bool = False,
     progress: Callable[[PlanProgress], None] | None = None,
+    backend=None,
 ) -> list[ObjectPlanResult]:
     """Plan `config.grasps` grasps for each object and write `data_dir()/grasps/<hand>/<object>.npz`.
 
@@ -740,9 +743,13 @@ def plan_objects(
     required). A database that is unreadable (truncated, corrupt, another format) or was planned
     differently raises GraspDatabaseError naming it before any work starts; `force` replaces such
     databases instead (compatible ones still resume; delete a file to plan it again from scratch). Results are identical for any `workers`
-    (default: all cores). `progress` is called in this process after every batch and object.
+    (default: all cores) and either `backend` ("local", the default; "ray"; or a
+    `graspbench.workunits.Backend`): a unit is one batch of attempts of one object, and only this
+    process writes databases. `progress` is called in this process after every batch and object.
     Returns one ObjectPlanResult per object, in the order given.
     """
+    from graspbench.workunits import make_backend
+
     from graspbench.hands import load_hand
     from graspbench.io import LockedError, folder_lock
 
@@ -754,6 +761,10 @@ def plan_objects(
     # unknown names fail here, with close matches; aliases (Table I names) resolve to object names
     objects = list(dict.fromkeys(find_spec(o).name for o in objects))
     workers = default_workers() if workers is None else max(1, int(workers))
+    be = make_backend(backend, workers)
+    if be.name != "local":
+        be.start()  # an unreachable cluster fails here, before any database is touched
+        workers = be.workers
     hand_spec = load_hand(hand)
     if config.preshape is not None:
         hand_spec.preshape_vector(config.preshape)
@@ -762,13 +773,16 @@ def plan_objects(
     try:
         with folder_lock(grasps_dir(hand)):
             states = [_ObjectState(o, hand, config, int(seed), force) for o in objects]
-            return _schedule(states, hand, config, int(seed), workers, progress, link_names, joint_names, t_start)
+            return _schedule(states, hand, config, int(seed), workers, progress, link_names, joint_names, t_start, be)
     except LockedError as exc:
         raise GraspDatabaseError(str(exc)) from exc
+    finally:
+        if be is not backend:  # made here from a name: a Ray cluster started for this call stops with it
+            be.close()
 
 
 def _schedule(states: list[_ObjectState], hand: str, config: PlannerConfig, seed: int, workers: int,
-              progress, link_names, joint_names, t_start: float) -> list[ObjectPlanResult]:
+              progress, link_names, joint_names, t_start: float, be=None) -> list[ObjectPlanResult]:
     cfg = config.to_dict()
     total = len(states)
     done_count = 0
@@ -817,12 +831,21 @@ def _schedule(states: list[_ObjectState], hand: str, config: PlannerConfig, seed
     if not active:
         return [st.result for st in states]
 
-    inline = workers == 1
+    remote = be is not None and be.name != "local"
+    inline = workers == 1 and not remote
     if inline:
         _PLANNERS.clear()  # the cache lives for one run: objects or hands may have changed since
-    pool = (_InlineExecutor() if inline else
-            ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
-                                initializer=_worker_init))
+    if remote:  # the hand and the objects (asset folders, convex decompositions made here) travel with the units
+        from graspbench.workunits import Shipment, ship_hand, ship_objects
+
+        ship = Shipment()
+        ship_hand(ship, hand)
+        ship_objects(ship, [st.name for st in active])
+        pool = be.executor(ship=ship)
+    else:
+        pool = (_InlineExecutor() if inline else
+                ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
+                                    initializer=_worker_init))
     owner: dict[Future, _ObjectState] = {}
     interrupted = True
     try:

@@ -26,6 +26,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     q.add_argument("--workers", type=int, default=None, metavar="N", help="processes (default: one per core)")
     q.add_argument("--no-plan", action="store_true",
                    help="fail on a missing grasp database instead of running the planner for it")
+    from graspbench.workunits import add_arguments
+
+    add_arguments(q)
     q.set_defaults(func=_build)
 
     q = dsub.add_parser("info", help="counts, size, camera and configuration of a dataset")
@@ -94,7 +97,11 @@ def _build(args: argparse.Namespace) -> int:
     task = load_task(args.task)
     if args.samples_per_object is not None:
         task = task.with_overrides(dataset={"samples_per_object": args.samples_per_object})
-    r = build_dataset(task, workers=args.workers, progress=_Progress(), plan_missing=not args.no_plan)
+    from graspbench.workunits import from_args
+
+    with from_args(args) as backend:
+        r = build_dataset(task, workers=args.workers, progress=_Progress(), plan_missing=not args.no_plan,
+                          backend=backend)
     m = r.manifest
     red = m["redraws"]
     n = m["counts"]["samples"]

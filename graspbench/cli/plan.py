@@ -32,6 +32,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="stop an object with no grasp after A attempts (default 1000; 0 = never)")
     p.add_argument("--force", action="store_true",
                    help="replace databases that are unreadable or were planned with another seed/config")
+    from graspbench.workunits import add_arguments
+
+    add_arguments(p)
     p.set_defaults(func=_plan)
 
 
@@ -73,8 +76,11 @@ def _plan(args: argparse.Namespace) -> int:
         print("no objects to plan", file=sys.stderr)
         return 2
     t0 = time.perf_counter()
-    results = plan_objects(names, hand=args.hand, config=config, seed=args.seed, workers=args.workers,
-                           force=args.force, progress=_Progress())
+    from graspbench.workunits import from_args
+
+    with from_args(args) as backend:
+        results = plan_objects(names, hand=args.hand, config=config, seed=args.seed, workers=args.workers,
+                               force=args.force, progress=_Progress(), backend=backend)
     wall = time.perf_counter() - t0
     rows = [[r.object, str(r.accepted), str(r.attempts), f"{100 * r.acceptance_rate:.1f}", f"{r.seconds:.1f}",
              f"{100 * r.coverage:.0f}", r.status] for r in results]

@@ -3,6 +3,7 @@
     python -m graspbench run                                  # table1-quick, the shipped DCNN
     python -m graspbench run --task table1 --method oracle    # the full protocol, another method
     python -m graspbench run --method mypkg.mymodule:MyMethod # your own GraspMethod
+    python -m graspbench run --backend ray --address auto     # on a Ray cluster (docs/scaleout.md)
 
 Results: results/<task>/<method>/table1.md (.csv, .json), samples.csv, examples.png, provenance.json,
 and a row in results/leaderboard.md. Interrupt it any time: the next run resumes.
@@ -19,6 +20,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--method", default="dcnn",
                    help="dcnn, dcnn:CHECKPOINT, oracle, centroid, random, or package.module:Class (default: dcnn)")
     p.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
+    from graspbench.workunits import add_arguments
+
+    add_arguments(p)
     p.set_defaults(func=_run)
 
 
@@ -26,4 +30,5 @@ def _run(args: argparse.Namespace) -> int:
     from graspbench.pipeline import run_available_stages
 
     # provenance records the explicit command (task and method spelled out; workers do not change results)
-    return run_available_stages(task=args.task, method=args.method, workers=args.workers)
+    return run_available_stages(task=args.task, method=args.method, workers=args.workers, backend=args.backend,
+                                address=args.address)
