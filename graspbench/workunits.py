@@ -36,6 +36,7 @@ import multiprocessing
 import os
 import queue as queue_mod
 import socket
+import sys
 import tarfile
 import tempfile
 import time
@@ -276,8 +277,10 @@ class RayBackend(Backend):
     def start(self) -> RayBackend:
         if self._ray is not None:
             return self
-        ray = import_ray()
         address = self.address or os.environ.get("RAY_ADDRESS") or None
+        if address not in (None, "local"):
+            _token_auth_for_existing_cluster()  # before Ray is imported: it reads the mode then
+        ray = import_ray()
         if address not in (None, "auto", "local"):
             check_reachable(address, self.connect_timeout)  # a named error in seconds, not Ray's long retries
         if not ray.is_initialized():
@@ -495,18 +498,50 @@ def import_ray():
     return ray
 
 
+def _token_auth_for_existing_cluster() -> None:
+    """Ray >= 2.5x clusters started with `ray start` use token authentication by default, but a driver
+    connecting to one only sends the token when RAY_AUTH_MODE=token: set it when a token is at hand
+    (RAY_AUTH_TOKEN, RAY_AUTH_TOKEN_PATH, or ~/.ray/auth_token) and the mode is not set."""
+    if os.environ.get("RAY_AUTH_MODE") is not None:
+        return
+    path = Path(os.environ.get("RAY_AUTH_TOKEN_PATH") or Path.home() / ".ray" / "auth_token")
+    if os.environ.get("RAY_AUTH_TOKEN") or path.is_file():
+        os.environ["RAY_AUTH_MODE"] = "token"
+        if "ray" in sys.modules:  # imported already: refresh its cached configuration
+            try:
+                from ray._private.authentication.authentication_token_setup import _enable_token_auth
+
+                _enable_token_auth()
+            except Exception:  # noqa: BLE001 - another Ray layout: the connection error will say so
+                pass
+
+
 def check_reachable(address: str, timeout: float = 5.0) -> None:
-    """BackendError within `timeout` seconds when nothing listens at HOST:PORT (or ray://HOST:PORT)."""
+    """BackendError within about `timeout` seconds unless a gRPC server (what Ray's GCS and its client
+    server are) answers at HOST:PORT (or ray://HOST:PORT): Ray itself retries an address that does not
+    answer, or answers something else, for minutes."""
     hostport = address.split("://", 1)[-1]
     host, sep, port = hostport.rpartition(":")
     if not sep or not port.isdigit():
         raise BackendError(f"--address {address!r}: expected auto, HOST:PORT or ray://HOST:PORT")
     try:
-        with socket.create_connection((host or "127.0.0.1", int(port)), timeout=timeout):
-            pass
+        with socket.create_connection((host or "127.0.0.1", int(port)), timeout=timeout) as s:
+            if os.environ.get("RAY_USE_TLS", "0") not in ("0", "", "false"):
+                return  # TLS: the handshake is Ray's
+            # HTTP/2 client preface and an empty SETTINGS frame; a gRPC server answers with SETTINGS (type 4)
+            s.sendall(b"PRI * HTTP/2.0\r\n\r\nSM\r\n\r\n" + b"\x00\x00\x00\x04\x00\x00\x00\x00\x00")
+            head = b""
+            while len(head) < 9:
+                chunk = s.recv(9 - len(head))
+                if not chunk:
+                    break
+                head += chunk
     except OSError as exc:
         raise BackendError(f"the Ray cluster at {address!r} is unreachable ({exc}); is `ray start --head` running "
                            "there, and is the port open?") from exc
+    if len(head) < 9 or head[3] != 4:
+        raise BackendError(f"the Ray cluster at {address!r} is unreachable: something answers there, but not Ray "
+                           "(no gRPC server); give the head node's GCS port (default 6379) or ray://HOST:10001")
 
 
 def make_backend(name: str | Backend | None = "local", workers: int | None = None,

@@ -15,6 +15,7 @@ import os
 import shutil
 import signal
 import socket
+import subprocess
 import sys
 import threading
 import time
@@ -78,14 +79,48 @@ def env(tmp_path_factory):
     mp.undo()
 
 
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
 @pytest.fixture(scope="module")
-def cluster(env):
-    """A local Ray cluster with 2 CPUs for the module (started after the private folders are set, so its
-    processes see them — the shipped copies are what they read); shut down at the end."""
-    os.environ.setdefault("RAY_DEDUP_LOGS", "0")
-    ray.init(num_cpus=2, include_dashboard=False, logging_level="warning")
-    yield
-    ray.shutdown()
+def cluster(env, tmp_path_factory):
+    """A local Ray cluster of 2 CPUs for the module: `ray start --head --block` in its own process, with
+    none of the package's folder variables (so its workers can only read what is shipped to them),
+    joined by this process as a driver through `RayBackend(address=...)`; stopped at the end (the
+    blocking `ray start` stops its processes on SIGTERM). Yields the address."""
+    port = _free_port()
+    ray_bin = Path(sys.executable).with_name("ray")
+    env_head = {k: v for k, v in os.environ.items() if not k.startswith("GRASPBENCH_")}
+    env_head.update(RAY_DEDUP_LOGS="0", RAY_USAGE_STATS_ENABLED="0")
+    log = open(tmp_path_factory.mktemp("ray") / "head.log", "w")
+    head = subprocess.Popen([str(ray_bin) if ray_bin.exists() else "ray", "start", "--head", "--block",
+                             f"--port={port}", "--num-cpus=2", "--include-dashboard=false", "--disable-usage-stats"],
+                            env=env_head, stdout=log, stderr=subprocess.STDOUT, cwd=tmp_path_factory.mktemp("cwd"))
+    address = f"127.0.0.1:{port}"
+    backend = RayBackend(address=address)
+    try:
+        deadline = time.monotonic() + 60
+        while True:
+            try:
+                backend.start()
+                break
+            except BackendError:
+                if time.monotonic() > deadline or head.poll() is not None:
+                    raise
+                time.sleep(0.5)
+        assert backend.workers == 2
+        yield address
+    finally:
+        backend.close()
+        head.send_signal(signal.SIGTERM)
+        try:
+            head.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            head.kill()
+        log.close()
 
 
 @pytest.fixture
@@ -179,6 +214,22 @@ def test_run_command_on_ray_reproduces_the_local_table(cluster, task, tmp_path, 
     assert "backend ray" in capsys.readouterr().err
 
 
+def test_python_m_graspbench_run_on_the_cluster_reproduces_the_local_results(cluster, task, tmp_path, monkeypatch):
+    """`python -m graspbench run --backend ray --address HOST:PORT` as its own driver process."""
+    use_data(monkeypatch, tmp_path / "local")
+    assert main(["run", "--task", "tiny", "--method", "oracle", "--workers", "1"]) == 0
+    local = (json.loads((results_folder("tiny", "oracle") / "table1.json").read_text())["table"],
+             chunk_records(task, "oracle"), read_db(db_path(HAND, "ball")))
+    use_data(monkeypatch, tmp_path / "ray")
+    r = subprocess.run([sys.executable, "-m", "graspbench", "run", "--task", "tiny", "--method", "oracle",
+                        "--backend", "ray", "--address", cluster], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert "[3/4] plan" in r.stderr  # the grasp database was planned on the cluster too
+    table = json.loads((results_folder("tiny", "oracle") / "table1.json").read_text())["table"]
+    assert table == local[0] and chunk_records(task, "oracle") == local[1]
+    assert read_db(db_path(HAND, "ball")).equals(local[2])
+
+
 # ---------------------------------------------------------------------- faults
 def _unit_pids() -> list[int]:
     """Ray worker processes running a unit now (their title is `ray::_graspbench_unit`)."""
@@ -238,12 +289,6 @@ def test_ray_not_installed_is_one_line_saying_how_to_install_it(task, monkeypatc
     assert len(err) == 1 and 'pip install "graspbench[ray]"' in err[0], err
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def test_an_unreachable_address_is_a_named_error_within_seconds_and_writes_nothing(task, tmp_path, monkeypatch,
                                                                                    capsys):
     folder = use_data(monkeypatch, tmp_path / "x")
@@ -258,6 +303,22 @@ def test_an_unreachable_address_is_a_named_error_within_seconds_and_writes_nothi
         assert "unreachable" in capsys.readouterr().err
     with pytest.raises(BackendError, match="unreachable"):
         evaluate(task, "centroid", backend=RayBackend(address=address))
+    # something that answers, but not Ray (Ray itself would retry it for minutes)
+    with socket.socket() as srv:
+        srv.bind(("127.0.0.1", 0))
+        srv.listen()
+
+        def answer():
+            conn, _ = srv.accept()
+            with conn:
+                conn.sendall(b"HTTP/1.1 400 Bad Request\r\n\r\n")
+
+        threading.Thread(target=answer, daemon=True).start()
+        other = f"127.0.0.1:{srv.getsockname()[1]}"
+        t0 = time.monotonic()
+        with pytest.raises(BackendError, match="something answers there, but not Ray"):
+            evaluate(task, "centroid", backend=RayBackend(address=other))
+        assert time.monotonic() - t0 < 30
     assert not (folder / "results").exists()
     assert not (folder / "data" / "evaluations").exists() and not (folder / "data" / "datasets").exists()
     assert not (folder / "data" / "grasps").exists()
