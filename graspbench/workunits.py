@@ -272,7 +272,6 @@ class RayBackend(Backend):
         self.connect_timeout = connect_timeout
         self._owns = False
         self._ray = None
-        self._shipped: dict[int, Any] = {}
 
     def start(self) -> RayBackend:
         if self._ray is not None:
@@ -283,13 +282,17 @@ class RayBackend(Backend):
         ray = import_ray()
         if address not in (None, "auto", "local"):
             check_reachable(address, self.connect_timeout)  # a named error in seconds, not Ray's long retries
+        elif address == "auto" and not ray.is_initialized():
+            current = _current_cluster()  # what "auto" means: the cluster `ray start` left its address for
+            if current:
+                check_reachable(current, self.connect_timeout, via="--address auto (from ray_current_cluster)")
         if not ray.is_initialized():
             os.environ.setdefault("RAY_DEDUP_LOGS", "0")
             kwargs: dict[str, Any] = {"include_dashboard": False, "log_to_driver": True,
                                       "logging_level": "warning", "configure_logging": True}
             try:
-                if address in (None, "local"):
-                    ray.init(num_cpus=self.workers, **kwargs)
+                if address in (None, "local"):  # "local": a new cluster, whatever /tmp/ray/ray_current_cluster says
+                    ray.init(address="local", num_cpus=self.workers, **kwargs)
                 else:
                     ray.init(address=address, **kwargs)
             except Exception as exc:
@@ -311,26 +314,20 @@ class RayBackend(Backend):
         if self._ray is not None and self._owns:
             self._ray.shutdown()
         self._ray, self._owns = None, False
-        self._shipped.clear()
 
     def describe(self) -> str:
         return f"ray ({self.workers} CPUs)"
 
     # ------------------------------------------------------------------ shipping
     def _put(self, ship: Shipment | None) -> tuple:
-        """(digest, archive ref, {name: ref}) of a shipment, put once per backend session."""
+        """(digest, archive ref, {name: ref}) of a shipment: put once per `map` or `executor` (a stage's run)."""
         if ship is None:
             return ("", None, {})
-        if id(ship) in self._shipped:
-            return self._shipped[id(ship)]
         ray = self._ray
         for name, value in ship.shared.items():
             check_picklable(value, f"{name!r} ({type(value).__name__})")
         refs = {name: ray.put(value) for name, value in ship.shared.items()}
-        digest = ship.digest()
-        out = (digest, ray.put(ship.archive()) if ship.files else None, refs)
-        self._shipped[id(ship)] = out
-        return out
+        return (ship.digest(), ray.put(ship.archive()) if ship.files else None, refs)
 
     def _remote(self, env: dict[str, str] | None):
         ray = self._ray
@@ -393,19 +390,20 @@ class _RayExecutor:
         out: Future = Future()
 
         def done(_ref_future):
+            self.refs.pop(out, None)  # the result leaves the object store once taken
             try:
                 out.set_result(_ray_get(ray, ref))
             except BaseException as exc:  # noqa: BLE001 - handed on through the future
                 if not out.done():
                     out.set_exception(exc)
 
-        ref.future().add_done_callback(done)
         self.refs[out] = ref
+        ref.future().add_done_callback(done)
         return out
 
     def shutdown(self, wait: bool = True, cancel_futures: bool = False) -> None:
         ray = self.backend._ray
-        for fut, ref in self.refs.items():
+        for fut, ref in list(self.refs.items()):
             if not fut.done() and cancel_futures and ray is not None:
                 try:
                     ray.cancel(ref, force=False)
@@ -516,7 +514,16 @@ def _token_auth_for_existing_cluster() -> None:
                 pass
 
 
-def check_reachable(address: str, timeout: float = 5.0) -> None:
+def _current_cluster() -> str:
+    """The address `ray start` recorded on this machine for `--address auto` ("" when none)."""
+    path = Path(os.environ.get("RAY_TMPDIR") or "/tmp") / "ray" / "ray_current_cluster"
+    try:
+        return path.read_text().strip()
+    except OSError:
+        return ""
+
+
+def check_reachable(address: str, timeout: float = 5.0, via: str = "") -> None:
     """BackendError within about `timeout` seconds unless a gRPC server (what Ray's GCS and its client
     server are) answers at HOST:PORT (or ray://HOST:PORT): Ray itself retries an address that does not
     answer, or answers something else, for minutes."""
@@ -537,10 +544,11 @@ def check_reachable(address: str, timeout: float = 5.0) -> None:
                     break
                 head += chunk
     except OSError as exc:
-        raise BackendError(f"the Ray cluster at {address!r} is unreachable ({exc}); is `ray start --head` running "
-                           "there, and is the port open?") from exc
+        raise BackendError(f"the Ray cluster at {address!r}{' (' + via + ')' if via else ''} is unreachable ({exc}); "
+                           "is `ray start --head` running there, and is the port open?") from exc
     if len(head) < 9 or head[3] != 4:
-        raise BackendError(f"the Ray cluster at {address!r} is unreachable: something answers there, but not Ray "
+        raise BackendError(f"the Ray cluster at {address!r}{' (' + via + ')' if via else ''} is unreachable: "
+                           "something answers there, but not Ray "
                            "(no gRPC server); give the head node's GCS port (default 6379) or ray://HOST:10001")
 
 

@@ -17,6 +17,7 @@ import signal
 import socket
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from pathlib import Path
@@ -121,6 +122,13 @@ def cluster(env, tmp_path_factory):
         except subprocess.TimeoutExpired:
             head.kill()
         log.close()
+        # `ray start` left its address for `ray.init()` / `--address auto` to find; the cluster is gone
+        current = Path(tempfile.gettempdir()) / "ray" / "ray_current_cluster"
+        try:
+            if current.read_text().strip().endswith(f":{port}"):
+                current.unlink()
+        except OSError:
+            pass
 
 
 @pytest.fixture
@@ -322,6 +330,22 @@ def test_an_unreachable_address_is_a_named_error_within_seconds_and_writes_nothi
     assert not (folder / "results").exists()
     assert not (folder / "data" / "evaluations").exists() and not (folder / "data" / "datasets").exists()
     assert not (folder / "data" / "grasps").exists()
+
+
+def test_address_auto_pointing_at_a_stopped_cluster_is_a_named_error_within_seconds(tmp_path, monkeypatch):
+    """`ray start` leaves its address in <RAY_TMPDIR>/ray/ray_current_cluster; after the cluster is gone,
+    `--address auto` would make Ray retry it for minutes. A driver process of its own (this one is joined)."""
+    folder = use_data(monkeypatch, tmp_path / "x")
+    (tmp_path / "raytmp" / "ray").mkdir(parents=True)
+    (tmp_path / "raytmp" / "ray" / "ray_current_cluster").write_text(f"127.0.0.1:{_free_port()}")
+    env = {**os.environ, "RAY_TMPDIR": str(tmp_path / "raytmp")}
+    env.pop("RAY_ADDRESS", None)
+    t0 = time.monotonic()
+    r = subprocess.run([sys.executable, "-m", "graspbench", "run", "--task", "tiny", "--method", "centroid",
+                        "--backend", "ray", "--address", "auto"], env=env, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and time.monotonic() - t0 < 60
+    assert "from ray_current_cluster" in r.stderr and "unreachable" in r.stderr, r.stderr
+    assert not (folder / "results").exists()
 
 
 class Unpicklable(CentroidMethod):
