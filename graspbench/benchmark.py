@@ -551,7 +551,8 @@ def _evaluate_locked(task, method_spec, method, cfg, key, fp, folder, work, work
         "commit": git_commit(), "versions": versions(),
         "command": command or f"python -m graspbench run --task {task.name} --method {method_spec}",
         "seconds": round(compute, 1), "wall_seconds_this_run": round(time.perf_counter() - t0, 1),
-        "workers": workers, "backend": be.name if be is not None else "local", "machine": {"cpus": os.cpu_count(), "platform": platform.platform()},
+        "workers": workers, "backend": be.name if be is not None else "local",
+        "machine": {"cpus": os.cpu_count(), "platform": platform.platform()},
         "date": time.strftime("%Y-%m-%d"),
     }
     files = write_results_folder(folder, records, objects, cfg, meta, task)

@@ -145,18 +145,42 @@ def ship_grasp_dbs(shipment: Shipment, hand: str, names: Iterable[str]) -> None:
             shipment.add_file("data", p, paths.data_dir())
 
 
+def by_value(value: Any) -> None:
+    """Send the code of `value`'s class by value when it comes from a module that is not installed (a
+    user's method in a folder on the driver's sys.path): Ray workers could not import it by name."""
+    import importlib.util
+    import sysconfig
+
+    top = type(value).__module__.split(".")[0]
+    if top in ("graspbench", "builtins", "__main__") or top in sys.stdlib_module_names:
+        return
+    spec = importlib.util.find_spec(top)
+    origin = str(getattr(spec, "origin", "") or (list(spec.submodule_search_locations or [""])[0] if spec else ""))
+    installed = [sysconfig.get_paths()[k] for k in ("purelib", "platlib")]
+    if spec is None or not origin or any(origin.startswith(p) for p in installed):
+        return
+    try:
+        import ray.cloudpickle as cp
+
+        cp.register_pickle_by_value(sys.modules[top])
+    except Exception:  # noqa: BLE001 - by reference then: the module must be installed on the workers
+        pass
+
+
 def check_picklable(value: Any, what: str) -> bytes:
-    """`value` pickled as Ray would send it; BackendError naming `what` when it cannot be."""
+    """`value` pickled as Ray would send it (`by_value` applied); BackendError naming `what` when it
+    cannot be."""
     try:
         import ray.cloudpickle as cp
     except ImportError:  # pragma: no cover - only called with Ray
         import pickle as cp
+    by_value(value)
     try:
         return cp.dumps(value)
     except Exception as exc:
         raise BackendError(f"{what} cannot be sent to Ray workers: it does not pickle "
-                           f"({type(exc).__name__}: {exc}); give it as a method spec "
-                           "(package.module:Class importable on every node) or make it picklable") from exc
+                           f"({type(exc).__name__}: {exc}); make it picklable (no locks, open files or "
+                           "live sessions in its attributes: build them lazily in predict)") from exc
 
 
 # ---------------------------------------------------------------------- backends

@@ -195,6 +195,26 @@ def test_dataset_shards_are_identical_on_the_local_pool_and_on_ray(cluster, task
     assert shards["local-2"] == shards["local-1"] and shards["ray"] == shards["local-1"]
 
 
+def test_a_users_method_from_a_folder_travels_by_value(cluster, task, tmp_path, monkeypatch):
+    """`package.module:Class` from a folder on the driver's path only: its code is pickled by value."""
+    pkg = tmp_path / "user_methods_ray"
+    pkg.mkdir()
+    (pkg / "__init__.py").write_text("")
+    (pkg / "mine.py").write_text(
+        "from graspbench.methods import CentroidMethod\n\n"
+        "class Shifted(CentroidMethod):\n"
+        "    def predict(self, depth, camera=None):\n"
+        "        T = super().predict(depth, camera)\n"
+        "        T[2, 3] += 0.001\n"
+        "        return T\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    spec = "user_methods_ray.mine:Shifted"
+    local = run_eval(task, spec, monkeypatch, tmp_path / "l1", workers=1)
+    on_ray = run_eval(task, spec, monkeypatch, tmp_path / "ray", backend="ray")
+    assert len(local) == 2 and all(r["status"] == "ok" for r in local)
+    assert on_ray == local
+
+
 def test_grasp_databases_are_identical_on_the_local_pool_and_on_ray(cluster, task, tmp_path, monkeypatch):
     cfg = planner_config(task.config["planner"]).with_(grasps=6)
     dbs = {}
