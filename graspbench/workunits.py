@@ -119,11 +119,22 @@ def ship_hand(shipment: Shipment, hand: str) -> None:
     shipment.add_tree("assets", paths.hands_dir() / hand, paths.assets_dir())
 
 
+OWS_SHIP_LIMIT = 20_000_000  # bytes: the object-wrench-space cache travels whole when it is at most this
+
+
 def ship_objects(shipment: Shipment, names: Iterable[str], hulls: bool = True) -> None:
     """The objects' asset folders and (with `hulls`) their cached convex decompositions (decomposed
-    here first when missing, so no worker decomposes)."""
+    here first when missing, so no worker decomposes) and this machine's object-wrench-space cache
+    (`cache/ows/`, a few kB per object and protocol; up to OWS_SHIP_LIMIT), so that a node computes
+    only the wrench spaces the driver has not."""
     from graspbench import paths
     from graspbench.objects.registry import find_spec
+
+    if hulls:
+        ows = sorted((paths.cache_dir() / "ows").glob("*.json"))
+        if sum(f.stat().st_size for f in ows) <= OWS_SHIP_LIMIT:
+            for f in ows:
+                shipment.add_file("cache", f, paths.cache_dir())
 
     for name in dict.fromkeys(names):
         spec = find_spec(name)
