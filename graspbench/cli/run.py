@@ -4,6 +4,7 @@
     python -m graspbench run --task table1-quick              # the same code path reduced: a smoke run
     python -m graspbench run --task table1 --method oracle    # another method
     python -m graspbench run --method mypkg.mymodule:MyMethod # your own GraspMethod
+    python -m graspbench run --backend ray --address auto     # on a Ray cluster (docs/scaleout.md)
 
 Results: results/<task>/<method>/table1.md (.csv, .json), samples.csv, examples.png, provenance.json,
 and a row in results/leaderboard.md. Interrupt it any time: the next run resumes.
@@ -22,6 +23,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--method", default="dcnn",
                    help="dcnn, dcnn:CHECKPOINT, oracle, centroid, random, or package.module:Class (default: dcnn)")
     p.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
+    from graspbench.workunits import add_arguments
+
+    add_arguments(p)
     p.set_defaults(func=_run)
 
 
@@ -29,4 +33,5 @@ def _run(args: argparse.Namespace) -> int:
     from graspbench.pipeline import run_available_stages
 
     # provenance records the explicit command (task and method spelled out; workers do not change results)
-    return run_available_stages(task=args.task, method=args.method, workers=args.workers)
+    return run_available_stages(task=args.task, method=args.method, workers=args.workers, backend=args.backend,
+                                address=args.address)
