@@ -177,3 +177,27 @@ def test_batch_contract_shapes():
     assert b.colliding.shape == (n, len(eng.hand_links))
     assert (b.touching <= b.hit).all()
     np.testing.assert_allclose(np.linalg.norm(b.contact_normal[b.touching], axis=1), 1.0, atol=1e-12)
+
+
+def test_touching_contacts_fallback_is_the_reference():
+    """A contact whose pair touches (distance <= 1e-6 m) takes MuJoCo's contact-frame normal: the
+    kernel hands that closing to `HandScene.contacts_of_links`. The fallback must give the very
+    contacts the reference gives (checked here on every closing of a batch, not only touching ones)."""
+    hand = load_hand("armar3_right")
+    scene = HandScene(hand, convex_parts_object("box", OBJECTS["box_mesh"]))
+    poses = _approaches(scene, OBJECTS["box_mesh"], 6, seed=11)
+    eng = ClosingEngine.of(scene)
+    batch = eng.close(poses)
+    np.testing.assert_array_equal(scene.joints(), batch.q[-1])  # the scene holds the last closing
+    for n in range(len(poses)):  # recompute every closing's contacts by the fallback path
+        if batch.initial_collision[n] or not batch.hit[n].any():
+            continue
+        redo = batch._replace(touching=batch.touching.copy(), contact_point=batch.contact_point.copy(),
+                              contact_normal=batch.contact_normal.copy(),
+                              contact_distance=batch.contact_distance.copy())
+        eng._reference_contacts(redo, n, eng.root_poses(poses[n:n + 1])[0], 0.01)
+        np.testing.assert_array_equal(redo.touching[n], batch.touching[n])
+        k = batch.touching[n]
+        np.testing.assert_array_equal(redo.contact_point[n][k], batch.contact_point[n][k])
+        np.testing.assert_allclose(redo.contact_normal[n][k], batch.contact_normal[n][k], rtol=0, atol=_NORMAL_TOL)
+        np.testing.assert_array_equal(redo.contact_distance[n][k], batch.contact_distance[n][k])

@@ -99,7 +99,10 @@ def collider_order(m: mujoco.MjModel, g: int, h: int) -> tuple[int, int]:
 
 
 class ClosingEngine:
-    """The compiled closing of one scene's hand (build once per scene: `ClosingEngine.of(scene)`)."""
+    """The compiled closing of one scene's hand (build once per scene: `ClosingEngine.of(scene)`).
+
+    `last_stats`: `(N, 8)` int64 counters of the last `close` call, for benchmarks (see
+    `graspbench.sim.kernel.close_batch`)."""
 
     def __init__(self, scene: HandScene):
         from graspbench.sim import mjffi
@@ -327,9 +330,10 @@ class ClosingEngine:
         self.last_stats = stats
         for n in np.flatnonzero(need_py):
             self._reference_contacts(out, int(n), roots[n], contact_distance)
-        if N and need_py[-1]:
+        if need_py.any():  # the reference moved the scene: back to the last closing, as the kernel left it
             scene.data.qpos[scene.root_qadr:scene.root_qadr + 7] = roots[-1]
             scene.set_joints(out.q[-1])
+            mujoco.mj_kinematics(m, d)
         return out
 
     def _reference_contacts(self, out: BatchClosing, n: int, root, contact_distance: float) -> None:

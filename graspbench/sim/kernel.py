@@ -236,8 +236,8 @@ def close_batch(fn, M, D, qpos, xpos, xquat, xmat, gxpos, gxmat, geom_rbound, ge
     geom_rbound (ngeom,), geom_aabb (ngeom, 6): MuJoCo's bounding spheres and boxes. q0, lo, hi,
     step: (n_joints,) float64 rad or m (lo/hi already widened by 1e-12 as in the reference); qadr:
     (n_joints,) qpos addresses. actor_j: (n_actors, 2) joint index range of each actor.
-    Pairs (see `graspbench.sim.engine`): actor_pairs (n_actors, 2) range into pair_i (P, 6) int64
-    [g, h, collider g1, collider g2, object pair, link], pair_f (P, 3) [rbound sum, margin, rate],
+    Pairs (see `graspbench.sim.engine`): actor_pairs (n_actors, 2) range into pair_i (P, 7) int64
+    [g, h, collider g1, collider g2, object pair, link, h moves], pair_f (P, 3) [rbound sum, margin, rate],
     pair_kidx/pair_kch (P, K) joints moving the pair and their distance charge (m per unit; -1 pads),
     pair_fn (P,) collider addresses. init_*: the same for the initial-collision test (hand × object,
     [g, h, g1, g2, link]). con: (50, 10) float64 pre-contact buffer at address con_addr; fromto: (6,)

@@ -47,18 +47,6 @@ def collision_function(type1: int, type2: int) -> int:
     return int(table[type1 * n + type2] or 0)
 
 
-def collision_function_name(addr: int) -> str:
-    """The exported `mjc_*` name of a collider address (for messages), or hex."""
-    for name in ("mjc_BoxBox", "mjc_Convex", "mjc_SphereBox", "mjc_SphereSphere", "mjc_CapsuleBox",
-                 "mjc_SphereCapsule", "mjc_CapsuleCapsule", "mjc_SphereCylinder"):
-        try:
-            if address(name) == addr:
-                return name
-        except AttributeError:
-            continue
-    return hex(addr)
-
-
 @intrinsic
 def call_model_data(typingctx, fn, m, d):
     """`void fn(const mjModel*, mjData*)`, e.g. `mj_kinematics`."""
