@@ -41,7 +41,9 @@ from graspbench.io import LockedError, atomic_write_json, atomic_write_text, fol
 
 EVAL_STREAM = 1  # third spawn-key entry of the view streams (training samples use two-entry keys)
 ROBUST_STREAM = 2  # ... of the perturbation streams
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2  # 2: records carry "protocols" (every protocol's scores, both denominators)
+# The protocols a task scores when its [evaluation] section names none, in order (the first is the headline).
+DEFAULT_PROTOCOLS = ("simox", "classical")
 
 
 class EvaluationError(GraspbenchError, RuntimeError):
@@ -55,7 +57,9 @@ class EvaluationConfig:
 
     samples_per_object: executed grasps per object (the paper: 256); perturbations: displaced copies
     per valid grasp (300); seed: root of the view and perturbation streams; chunk_size: samples per
-    unit of work; protocol: quality protocol (graspbench.quality: "simox" is the paper's); preshape:
+    unit of work; protocols: the quality protocols every executed grasp and each of its displaced copies
+    is scored under, on the same closings (graspbench.quality presets; the first is the headline, the
+    one Table I's flat columns and the leaderboard's order use; "simox" is the paper's); preshape:
     the hand preshape grasps are executed with (None = open hand, as the planner's grasps);
     checkpoint: the DCNN `dcnn` means (see graspbench.methods.registry); bootstrap: resamples of the
     95% confidence intervals; examples: pictures per object in examples.png."""
@@ -64,7 +68,7 @@ class EvaluationConfig:
     perturbations: int = 300
     seed: int = 0
     chunk_size: int = 16
-    protocol: str = "simox"
+    protocols: tuple[str, ...] = DEFAULT_PROTOCOLS
     preshape: str | None = None
     checkpoint: str | None = None
     bootstrap: int = 1000
@@ -74,9 +78,19 @@ class EvaluationConfig:
     def from_section(cls, section: dict[str, Any] | None, where: str = "[evaluation]") -> EvaluationConfig:
         section = dict(section or {})
         known = set(cls.__dataclass_fields__)
+        if "protocol" in section:
+            raise EvaluationError(f"{where}: protocol = {section['protocol']!r} is no longer a key; name the protocols "
+                                  f"as a list, e.g. protocols = [{section['protocol']!r}] (the first is the headline)")
         unknown = sorted(set(section) - known)
         if unknown:
             raise EvaluationError(f"{where}: unknown key(s) {unknown}; known: {sorted(known)}")
+        if "protocols" in section:
+            from graspbench.quality import parse_protocol_names
+
+            try:
+                section["protocols"] = parse_protocol_names(section["protocols"], f"{where} protocols")
+            except ValueError as exc:
+                raise EvaluationError(str(exc)) from None
         cfg = cls(**section)
         for key in ("samples_per_object", "chunk_size", "bootstrap"):
             if not (isinstance(getattr(cfg, key), int) and getattr(cfg, key) >= 1):
@@ -86,7 +100,18 @@ class EvaluationConfig:
         return cfg
 
     def to_dict(self) -> dict[str, Any]:
-        return dict(self.__dict__)
+        return {k: (list(v) if isinstance(v, tuple) else v) for k, v in self.__dict__.items()}
+
+    @property
+    def protocol(self) -> str:
+        """The headline protocol's name (the first of `protocols`)."""
+        return self.protocols[0]
+
+    def quality_protocols(self) -> list:
+        """The `QualityProtocol` of every name in `protocols`, in order."""
+        from graspbench.quality import get_protocol
+
+        return [get_protocol(n) for n in self.protocols]
 
 
 def view_rng(seed: int, obj: str, k: int) -> np.random.Generator:

@@ -3,7 +3,9 @@
 `evaluate_grasp` is one grasp (a GCP pose in the object frame, an optional preshape): closing, force
 closure under a quality protocol, the classical Ferrari–Canny epsilon and Simox's normalised quality.
 `evaluate_robustness` is Simox's `GraspEvaluationPoseUncertainty`: the object displaced N times about
-the nominal contacts' centroid, the hand re-opened and re-closed for each.
+the nominal contacts' centroid, the hand re-opened and re-closed for each. A `ScorerSet` holds several
+protocols (Table I's simox, classical, soft side by side); `evaluate_grasp` and
+`evaluate_robustness_all` close the hand once per pose and score the closing under each of them.
 
 The numerics live in `graspbench.quality` (no MuJoCo there); this module is the bridge.
 """
@@ -21,6 +23,7 @@ from graspbench.quality import (
     ObjectWrenchSpace,
     SIMOX_FC_SLACK,
     QualityProtocol,
+    check_shared_perturbations,
     get_protocol,
     is_force_closure,
     object_wrench_space,
@@ -57,17 +60,34 @@ class GraspScorer:
         self._simox = self._main if self.protocol.measure == "simox" else GraspEvaluator(simox, v, f, ows=ows)
         self._simox_centre, self._simox_extent = simox_object_constants(v, f)
 
+    @property
+    def scorers(self) -> dict[str, "GraspScorer"]:
+        """`{protocol name: scorer}`: this scorer alone (the interface `ScorerSet` shares)."""
+        return {self.protocol.name: self}
+
     def score(self, contacts: list[Contact]) -> dict[str, Any]:
-        """`{"force_closure", "quality", "epsilon", "simox_quality"}` for a list of contacts."""
+        """`{"force_closure", "quality", "epsilon", "simox_quality", "protocols"}` for a list of contacts;
+        "protocols" is `{name: {"force_closure", "quality"}}` for this scorer's protocol."""
         if not contacts:
-            return {"force_closure": False, "quality": 0.0, "epsilon": 0.0, "simox_quality": 0.0}
+            return {"force_closure": False, "quality": 0.0, "epsilon": 0.0, "simox_quality": 0.0,
+                    "protocols": {self.protocol.name: {"force_closure": False, "quality": 0.0}}}
         P = np.array([c.point for c in contacts])
         N = np.array([c.normal for c in contacts])
         main = self._main.evaluate(P, N)
         eps = main if self._classical is self._main else self._classical.evaluate(P, N)
         sim = main if self._simox is self._main else self._simox.evaluate(P, N)
         return {"force_closure": bool(main.force_closure), "quality": float(main.quality),
-                "epsilon": float(eps.quality), "simox_quality": float(sim.quality)}
+                "epsilon": float(eps.quality), "simox_quality": float(sim.quality),
+                "protocols": {self.protocol.name: {"force_closure": bool(main.force_closure),
+                                                   "quality": float(main.quality)}}}
+
+    def score_protocol(self, P: np.ndarray, N: np.ndarray) -> tuple[bool, float]:
+        """The protocol's own (force closure, quality) of contacts `P (k, 3)` m and `N (k, 3)` unit inward
+        normals, object frame; (False, 0.0) without contacts."""
+        if len(P) == 0:
+            return False, 0.0
+        s = self._main.evaluate(P, N)
+        return bool(s.force_closure), float(s.quality)
 
     def force_closure(self, contacts: list[Contact]) -> bool:
         """The protocol's force-closure decision only (no hull, no quality): what robustness needs.
@@ -117,6 +137,56 @@ class GraspScorer:
                 out[i] = simox_force_closure(W[start:start + rows])
             start += rows
         return out
+
+
+class ScorerSet:
+    """Several quality protocols on one object, scored on the same contacts (one closing, several
+    scorers). The first protocol is the headline: `protocol`, and the flat keys of `score`, are its.
+
+    protocols: presets or names, distinct names; all must share the pose-uncertainty settings
+    (perturbation bounds, count, sampling), since the displaced closings are shared. vertices: (V, 3)
+    float64, m, object frame; faces: (F, 3) int; center_of_mass: (3,) float64, m, object frame.
+    """
+
+    def __init__(self, protocols, vertices, faces, center_of_mass=None):
+        protos = [get_protocol(p) if isinstance(p, str) else p for p in protocols]
+        if not protos:
+            raise ValueError("ScorerSet: no protocols")
+        names = [p.name for p in protos]
+        if len(set(names)) != len(names):
+            raise ValueError(f"ScorerSet: protocol names repeat: {names}")
+        check_shared_perturbations(protos)
+        self.scorers: dict[str, GraspScorer] = {p.name: GraspScorer(p, vertices, faces, center_of_mass) for p in protos}
+        self.headline = self.scorers[names[0]]
+
+    @property
+    def protocol(self) -> QualityProtocol:
+        return self.headline.protocol
+
+    @property
+    def protocols(self) -> list[QualityProtocol]:
+        return [s.protocol for s in self.scorers.values()]
+
+    def score(self, contacts: list[Contact]) -> dict[str, Any]:
+        """As `GraspScorer.score` (the headline's flat keys) with "protocols" holding every protocol's
+        `{"force_closure", "quality"}`; each protocol's numbers are computed once."""
+        if not contacts:
+            return self.headline.score(contacts) | {
+                "protocols": {n: {"force_closure": False, "quality": 0.0} for n in self.scorers}}
+        P = np.array([c.point for c in contacts])
+        N = np.array([c.normal for c in contacts])
+        per = {n: s.score_protocol(P, N) for n, s in self.scorers.items()}
+        head = self.headline
+        fc, q = per[head.protocol.name]
+        measure_of = {n: s.protocol for n, s in self.scorers.items()}
+        eps = next((per[n][1] for n, p in measure_of.items() if p == get_protocol("classical")), None)
+        sim = next((per[n][1] for n, p in measure_of.items() if p == get_protocol("simox")), None)
+        if eps is None:
+            eps = float(head._classical.evaluate(P, N).quality)
+        if sim is None:
+            sim = float(head._simox.evaluate(P, N).quality)
+        return {"force_closure": fc, "quality": q, "epsilon": float(eps), "simox_quality": float(sim),
+                "protocols": {n: {"force_closure": f, "quality": v} for n, (f, v) in per.items()}}
 
 
 def simox_force_closure(W: np.ndarray, slack: float = SIMOX_FC_SLACK) -> bool:
@@ -181,7 +251,9 @@ def cached_object_wrench_space(vertices, faces, protocol: QualityProtocol) -> Ob
 
 @dataclass
 class GraspEvaluation:
-    """One evaluated grasp. `reason` says in words why it is not force closure (empty if it is)."""
+    """One evaluated grasp. `reason` says in words why it is not force closure (empty if it is).
+    The flat scores are the (headline) protocol's; `scores` is `{protocol name: {"force_closure",
+    "quality"}}` for every protocol of the scorer (a `ScorerSet` has several)."""
 
     force_closure: bool
     quality: float
@@ -191,24 +263,28 @@ class GraspEvaluation:
     closing: ClosingResult
     protocol: str
     reason: str = ""
+    scores: dict[str, dict[str, Any]] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
         return {"force_closure": self.force_closure, "quality": self.quality, "epsilon": self.epsilon,
                 "simox_quality": self.simox_quality, "protocol": self.protocol, "reason": self.reason,
+                "scores": self.scores,
                 "contacts": [{"link": c.link, "point": c.point.tolist(), "normal": c.normal.tolist(),
                               "distance": c.distance} for c in self.contacts],
                 "joints": self.closing.q.tolist()}
 
 
-def evaluate_grasp(scene: HandScene, scorer: GraspScorer, T_obj_gcp, preshape: str | None = None,
+def evaluate_grasp(scene: HandScene, scorer: GraspScorer | ScorerSet, T_obj_gcp, preshape: str | None = None,
                    *, method: str = "engine") -> GraspEvaluation:
-    """Close the hand at GCP pose `T_obj_gcp` `(4, 4)` (object frame) from `preshape` and score it."""
+    """Close the hand at GCP pose `T_obj_gcp` `(4, 4)` (object frame) from `preshape` and score it
+    (one closing; a `ScorerSet` scores it under each of its protocols)."""
     scene.set_gcp_pose(np.asarray(T_obj_gcp, dtype=np.float64))
     closing = close_hand(scene, preshape, method=method)
     name = scorer.protocol.name
     if closing.initial_collision:
+        zero = {n: {"force_closure": False, "quality": 0.0} for n in scorer.scorers}
         return GraspEvaluation(False, 0.0, 0.0, 0.0, [], closing, name,
-                               f"the open hand collides with the object ({', '.join(closing.colliding_links)})")
+                               f"the open hand collides with the object ({', '.join(closing.colliding_links)})", zero)
     s = scorer.score(closing.contacts)
     reason = ""
     if not s["force_closure"]:
@@ -217,7 +293,7 @@ def evaluate_grasp(scene: HandScene, scorer: GraspScorer, T_obj_gcp, preshape: s
                   f"only {n} contact{'s' if n > 1 else ''} ({', '.join(c.link for c in closing.contacts)})"
                   if n < 2 else f"{n} contacts do not resist every wrench (not force closure)")
     return GraspEvaluation(s["force_closure"], s["quality"], s["epsilon"], s["simox_quality"],
-                           closing.contacts, closing, name, reason)
+                           closing.contacts, closing, name, reason, s["protocols"])
 
 
 @dataclass
@@ -244,26 +320,41 @@ class RobustnessResult:
 def evaluate_robustness(scene: HandScene, scorer: GraspScorer, T_obj_gcp, preshape: str | None = None, *,
                         n: int | None = None, seed: int | np.random.SeedSequence = 0,
                         nominal: GraspEvaluation | None = None, method: str = "engine") -> RobustnessResult:
-    """Force-closure rate of a grasp under object pose error (Simox `GraspEvaluationPoseUncertainty`).
+    """Force-closure rate of a grasp under object pose error (Simox `GraspEvaluationPoseUncertainty`)
+    under `scorer`'s (headline) protocol: `evaluate_robustness_all` for that protocol alone."""
+    return evaluate_robustness_all(scene, scorer, T_obj_gcp, preshape, n=n, seed=seed, nominal=nominal,
+                                   method=method, only_headline=True)[scorer.protocol.name]
+
+
+def evaluate_robustness_all(scene: HandScene, scorer: GraspScorer | ScorerSet, T_obj_gcp,
+                            preshape: str | None = None, *, n: int | None = None,
+                            seed: int | np.random.SeedSequence = 0, nominal: GraspEvaluation | None = None,
+                            method: str = "engine", only_headline: bool = False) -> dict[str, RobustnessResult]:
+    """`{protocol name: RobustnessResult}` of a grasp under object pose error, for every protocol of
+    `scorer`, from ONE set of displaced closings (Simox `GraspEvaluationPoseUncertainty`).
 
     The perturbation centre is the mean of the nominal contact points; each sample moves the object
     by `P = T(C + δp)·R(δ)·T(−C)` with the hand fixed, which in the object frame puts the GCP at
-    `P⁻¹·T_obj_gcp`. Deltas come from `sample_pose_perturbations` with the protocol's bounds; the
-    stream is `numpy.random.default_rng(seed)`, so a seed gives the same numbers in any process.
+    `P⁻¹·T_obj_gcp`. Deltas come from `sample_pose_perturbations` with the (headline) protocol's
+    bounds, which every protocol of a `ScorerSet` shares; the stream is
+    `numpy.random.default_rng(seed)`, so a seed gives the same numbers in any process. The closings
+    are computed once; each protocol then decides force closure on the same contacts.
     """
-    p = scorer.protocol
-    n = p.n_perturbations if n is None else int(n)
+    head = scorer.protocol
+    scorers = scorer.scorers if not only_headline else {head.name: scorer.scorers[head.name]}
+    n = head.n_perturbations if n is None else int(n)
     T = np.asarray(T_obj_gcp, dtype=np.float64)
     nominal = nominal or evaluate_grasp(scene, scorer, T, preshape, method=method)
     seed_value = seed if isinstance(seed, int) else None
     if not nominal.contacts:
-        return RobustnessResult(n, 0, 0, 0, 0.0, 0.0, p.to_dict(), seed_value)
+        return {name: RobustnessResult(n, 0, 0, 0, 0.0, 0.0, s.protocol.to_dict(), seed_value)
+                for name, s in scorers.items()}
     C = np.mean([c.point for c in nominal.contacts], axis=0)
     rng = np.random.default_rng(seed)
-    deltas = sample_pose_perturbations(n, rng, p.perturbation_pos_bound, p.perturbation_ori_bound, p.normal_sampling)
+    deltas = sample_pose_perturbations(n, rng, head.perturbation_pos_bound, head.perturbation_ori_bound,
+                                       head.normal_sampling)
     P = perturbation_matrices(deltas, C)
-    fc = np.zeros(n, dtype=bool)
-    quality = np.zeros(n)
+    fc = {name: np.zeros(n, dtype=bool) for name in scorers}
     collision = np.zeros(n, dtype=bool)
     poses = [invert(P[i]) @ T for i in range(n)]
     engine = None
@@ -277,8 +368,10 @@ def evaluate_robustness(scene: HandScene, scorer: GraspScorer, T_obj_gcp, presha
         order = engine.links_by_name
         touching, points, normals = batch.touching[:, order], batch.contact_point[:, order], batch.contact_normal[:, order]
         free = np.flatnonzero(~collision)
-        fc[free] = scorer.force_closure_many([points[i, touching[i]] for i in free],
-                                             [normals[i, touching[i]] for i in free])
+        pts = [points[i, touching[i]] for i in free]
+        nrm = [normals[i, touching[i]] for i in free]
+        for name, s in scorers.items():
+            fc[name][free] = s.force_closure_many(pts, nrm)
     else:
         for i in range(n):
             scene.set_gcp_pose(poses[i])
@@ -286,7 +379,13 @@ def evaluate_robustness(scene: HandScene, scorer: GraspScorer, T_obj_gcp, presha
             if closing.initial_collision:
                 collision[i] = True
                 continue
-            fc[i] = scorer.force_closure(closing.contacts)
-    s = summarize_robustness(fc, quality, collision)
-    return RobustnessResult(s.num_poses_tested, s.num_valid_poses, s.num_col_poses, s.num_force_closure_poses,
-                            s.force_closure_rate_col, s.force_closure_rate, p.to_dict(), seed_value)
+            for name, s in scorers.items():
+                fc[name][i] = s.force_closure(closing.contacts)
+    quality = np.zeros(n)
+    out = {}
+    for name, s in scorers.items():
+        r = summarize_robustness(fc[name], quality, collision)
+        out[name] = RobustnessResult(r.num_poses_tested, r.num_valid_poses, r.num_col_poses,
+                                     r.num_force_closure_poses, r.force_closure_rate_col, r.force_closure_rate,
+                                     s.protocol.to_dict(), seed_value)
+    return out

@@ -28,11 +28,14 @@ from .perturbation import (
     truncated_normal_unit,
 )
 from .protocol import (
+    PERTURBATION_FIELDS,
     PRESETS,
     GraspEvaluator,
     GraspScore,
     QualityProtocol,
+    check_shared_perturbations,
     get_protocol,
+    parse_protocol_names,
     protocol_names,
     torque_scale_for,
 )
@@ -86,5 +89,8 @@ __all__ = [
     "QualityProtocol",
     "get_protocol",
     "protocol_names",
+    "parse_protocol_names",
+    "check_shared_perturbations",
+    "PERTURBATION_FIELDS",
     "torque_scale_for",
 ]

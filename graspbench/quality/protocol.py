@@ -34,6 +34,9 @@ __all__ = [
     "PRESETS",
     "get_protocol",
     "protocol_names",
+    "parse_protocol_names",
+    "check_shared_perturbations",
+    "PERTURBATION_FIELDS",
     "torque_scale_for",
     "GraspScore",
     "GraspEvaluator",
@@ -131,6 +134,48 @@ def get_protocol(name: str, **overrides: Any) -> QualityProtocol:
     except KeyError:
         raise ValueError(f"unknown quality protocol {name!r}; known: {', '.join(protocol_names())}") from None
     return p.with_overrides(**overrides) if overrides else p
+
+
+# What one set of displaced closings depends on: protocols scored on the same closings share these.
+PERTURBATION_FIELDS = ("perturbation_pos_bound", "perturbation_ori_bound", "n_perturbations", "normal_sampling")
+
+
+def check_shared_perturbations(protocols) -> None:
+    """ValueError naming the field and the protocols when `protocols` (QualityProtocol) do not share
+    the pose-uncertainty settings `PERTURBATION_FIELDS` (one set of displaced closings serves them all)."""
+    protocols = list(protocols)
+    first = protocols[0]
+    for p in protocols[1:]:
+        for f in PERTURBATION_FIELDS:
+            if getattr(p, f) != getattr(first, f):
+                raise ValueError(f"protocols {first.name!r} and {p.name!r} differ in {f} ({getattr(first, f)!r} vs "
+                                 f"{getattr(p, f)!r}); protocols scored on the same displaced closings must share "
+                                 f"{', '.join(PERTURBATION_FIELDS)}")
+
+
+def parse_protocol_names(value: Any, where: str = "protocols") -> tuple[str, ...]:
+    """A task's list of protocol names (`[evaluation] protocols`), checked: a non-empty list of distinct
+    preset names whose pose-uncertainty settings agree. The first is the headline. ValueError naming
+    `where`, the entry and the known names."""
+    known = ", ".join(protocol_names())
+    if isinstance(value, str) or not isinstance(value, (list, tuple)):
+        raise ValueError(f"{where}: must be a list of protocol names (known: {known}), got {value!r}")
+    if not value:
+        raise ValueError(f"{where}: is empty; name at least one protocol (known: {known})")
+    seen: list[str] = []
+    for i, name in enumerate(value):
+        if not isinstance(name, str):
+            raise ValueError(f"{where}: entry {i + 1} ({name!r}) is not a protocol name; known: {known}")
+        if name not in PRESETS:
+            raise ValueError(f"{where}: entry {i + 1}, {name!r}, is not a quality protocol; known: {known}")
+        if name in seen:
+            raise ValueError(f"{where}: entry {i + 1}, {name!r}, is listed twice")
+        seen.append(name)
+    try:
+        check_shared_perturbations([PRESETS[n] for n in seen])
+    except ValueError as exc:
+        raise ValueError(f"{where}: {exc}") from None
+    return tuple(seen)
 
 
 def torque_scale_for(protocol: QualityProtocol, vertices: np.ndarray, faces: np.ndarray, reference: np.ndarray) -> float:
