@@ -48,13 +48,15 @@ from .simox import (
     simox_object_constants,
     simox_quality,
 )
-from .wrenches import contact_wrenches, contact_wrenches_batch, pad_contacts, tangent_basis
+from .wrenches import contact_wrenches, contact_wrenches_batch, pad_contacts, rows_per_contact, soft_torsion, tangent_basis
 
 __all__ = [
     "DEFAULT_TOL",
     "RANK_TOL",
     "contact_wrenches",
     "contact_wrenches_batch",
+    "rows_per_contact",
+    "soft_torsion",
     "pad_contacts",
     "tangent_basis",
     "is_force_closure",

@@ -13,6 +13,11 @@ quality it is. Presets:
   (rho = the largest distance from that centre to a mesh vertex, so |torque| <= |force| and the
   score does not depend on object size), epsilon = distance from the wrench origin to the hull
   boundary, exact force closure (`is_force_closure`); same robustness sampling.
+* ``soft`` — ``classical`` with soft-finger contacts: each contact can also resist a torque about its
+  normal up to gamma times its normal force, gamma = (2/3) mu r for a flat patch of radius r = 5 mm under
+  uniform pressure (Howe & Cutkosky 1996). This is the contact model Dex-Net and GraspNet use for
+  parallel jaws: with hard point contacts two pads can never resist a torque about the line joining
+  them, so no two-finger grasp is force closure; with soft contacts an antipodal pinch is.
 """
 
 from __future__ import annotations
@@ -25,10 +30,11 @@ import numpy as np
 
 from .closure import DEFAULT_TOL, _hull_epsilon, is_force_closure
 from .simox import ObjectWrenchSpace, object_wrench_space, simox_object_constants, simox_quality
-from .wrenches import contact_wrenches
+from .wrenches import contact_wrenches, soft_torsion
 
 __all__ = [
     "MEASURES",
+    "CONTACT_MODELS",
     "TORQUE_SCALINGS",
     "QualityProtocol",
     "PRESETS",
@@ -41,6 +47,7 @@ __all__ = [
 
 MEASURES = ("simox", "epsilon")
 TORQUE_SCALINGS = ("simox", "max_radius", "unit")
+CONTACT_MODELS = ("hard", "soft")
 
 
 @dataclass(frozen=True)
@@ -56,6 +63,9 @@ class QualityProtocol:
     ows_faces, ows_seed: Simox OWS face sample (simox measure).
     perturbation_pos_bound: m; perturbation_ori_bound: rad; n_perturbations; normal_sampling:
     truncated normal (True) or uniform; seed: root seed of the perturbation streams.
+    contact_model: "hard" (point contact with Coulomb friction) or "soft" (plus torsional friction
+    about the normal, `graspbench.quality.wrenches.soft_torsion`; epsilon measure only).
+    patch_radius: m, the soft contact's patch radius (ignored for hard contacts).
     """
 
     name: str = "simox"
@@ -72,6 +82,8 @@ class QualityProtocol:
     n_perturbations: int = 300
     normal_sampling: bool = True
     seed: int = 0
+    contact_model: str = "hard"
+    patch_radius: float = 0.005
 
     def __post_init__(self) -> None:
         if self.measure not in MEASURES:
@@ -88,6 +100,20 @@ class QualityProtocol:
             raise ValueError("fc_tol must be > 0 and the perturbation bounds >= 0")
         if self.n_perturbations < 0 or self.ows_faces < 1:
             raise ValueError("n_perturbations must be >= 0 and ows_faces >= 1")
+        if self.contact_model not in CONTACT_MODELS:
+            raise ValueError(f"contact_model must be one of {CONTACT_MODELS}, got {self.contact_model!r}")
+        if self.contact_model == "soft" and self.measure == "simox":
+            raise ValueError("the simox measure has hard point contacts only (as Simox); use measure='epsilon' "
+                             "for contact_model='soft'")
+        if not (math.isfinite(self.patch_radius) and self.patch_radius >= 0.0):
+            raise ValueError(f"patch_radius must be finite and >= 0 (m), got {self.patch_radius}")
+        if self.contact_model == "soft" and not (self.patch_radius > 0.0 and self.mu > 0.0):
+            raise ValueError("a soft contact needs patch_radius > 0 and mu > 0 (else it is a hard contact)")
+
+    @property
+    def torsion(self) -> float:
+        """gamma (m): the largest torque about a contact normal per unit normal force; 0 for hard contacts."""
+        return soft_torsion(self.mu, self.patch_radius) if self.contact_model == "soft" else 0.0
 
     @property
     def effective_mu(self) -> float:
@@ -116,6 +142,9 @@ PRESETS: dict[str, QualityProtocol] = {
     "simox": QualityProtocol(name="simox"),
     "classical": QualityProtocol(
         name="classical", measure="epsilon", simox_cone=False, torque_scaling="max_radius"
+    ),
+    "soft": QualityProtocol(
+        name="soft", measure="epsilon", simox_cone=False, torque_scaling="max_radius", contact_model="soft"
     ),
 }
 
@@ -194,9 +223,11 @@ class GraspEvaluator:
         return self._ows
 
     def wrenches(self, points: np.ndarray, normals: np.ndarray) -> np.ndarray:
-        """Classical wrenches under this protocol: (n * cone_edges, 6) float64 (points (n, 3) m, normals (n, 3) inward)."""
+        """Classical wrenches under this protocol: (n * r, 6) float64, r = cone_edges (+ 2 torsion rows for
+        soft contacts) (points (n, 3) m, normals (n, 3) inward, object frame)."""
         p = self.protocol
-        return contact_wrenches(points, normals, p.effective_mu, p.cone_edges, self.torque_reference, self.torque_scale)
+        return contact_wrenches(points, normals, p.effective_mu, p.cone_edges, self.torque_reference, self.torque_scale,
+                                p.torsion)
 
     def evaluate(self, points: np.ndarray, normals: np.ndarray, force_sign: np.ndarray | None = None) -> GraspScore:
         """Force closure and quality of one grasp.

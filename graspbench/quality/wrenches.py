@@ -18,6 +18,7 @@ at the boundary.
 
 from __future__ import annotations
 
+import math
 from typing import Sequence
 
 import numpy as np
@@ -28,6 +29,8 @@ __all__ = [
     "contact_wrenches",
     "contact_wrenches_batch",
     "pad_contacts",
+    "soft_torsion",
+    "rows_per_contact",
 ]
 
 _CAP = 1e-6  # 1 + n_z below this: inside the cap around -z where the shortest-arc basis is ill-conditioned
@@ -77,6 +80,21 @@ def cone_edges_local(cone_edges: int) -> tuple[np.ndarray, np.ndarray]:
     return np.cos(theta), np.sin(theta)
 
 
+def soft_torsion(mu: float, patch_radius: float) -> float:
+    """The torsional friction coefficient gamma (m) of a soft contact: the largest torque about the
+    normal per unit normal force, ``|tau_n| <= gamma f_n``. For a flat circular patch of radius
+    ``patch_radius`` (m) with uniform pressure and Coulomb friction ``mu`` the limit is
+    ``gamma = (2/3) mu patch_radius`` (integral of mu p r dA over the disc; Howe & Cutkosky 1996)."""
+    if not (math.isfinite(mu) and mu >= 0.0 and math.isfinite(patch_radius) and patch_radius >= 0.0):
+        raise ValueError(f"mu and patch_radius must be finite and >= 0, got {mu}, {patch_radius}")
+    return 2.0 / 3.0 * float(mu) * float(patch_radius)
+
+
+def rows_per_contact(cone_edges: int, torsion: float = 0.0) -> int:
+    """Wrench rows one contact contributes: the cone's edges, plus 2 torsion generators when soft."""
+    return int(cone_edges) + (2 if torsion > 0.0 else 0)
+
+
 def contact_wrenches(
     points: np.ndarray,
     normals: np.ndarray,
@@ -84,8 +102,10 @@ def contact_wrenches(
     cone_edges: int = 8,
     torque_reference: Sequence[float] | np.ndarray = (0.0, 0.0, 0.0),
     torque_scale: float | np.ndarray = 1.0,
+    torsion: float = 0.0,
 ) -> np.ndarray:
-    """Primitive wrenches of point contacts with Coulomb friction (Ferrari-Canny "L1" grasp).
+    """Primitive wrenches of point contacts with Coulomb friction (Ferrari-Canny "L1" grasp), or of
+    soft-finger contacts (``torsion > 0``).
 
     Each contact contributes ``cone_edges`` edge forces with unit normal component,
     ``f_j = n + mu (cos theta_j t1 + sin theta_j t2)``, ``theta_j = 2 pi j / cone_edges``, so the
@@ -100,10 +120,17 @@ def contact_wrenches(
     torque_reference: (3,) or (..., 3) float64, m, object frame — the point torques are taken about
         (object centre or centre of mass).
     torque_scale: float or (...,) float64, 1/m — multiplies the torque block (e.g. 1 / object radius).
+    torsion: float >= 0, m — the soft-finger torsional friction coefficient gamma (`soft_torsion`);
+        0 is the hard point contact. A soft contact can also push a torque about its normal,
+        ``|tau_n| <= gamma f_n``; its friction set ``(f_t / mu)^2 + (tau_n / gamma)^2 <= f_n^2`` (the
+        elliptic limit surface used by GraspIt!'s and Dex-Net's soft fingers) is linearised by the
+        cone's edges (torsion 0) plus two generators ``f = n, tau_n = +-gamma``, all on the
+        ellipsoid's boundary, so the linearisation is inscribed (never more generous than the model).
 
-    Returns (..., n * cone_edges, 6) float64: rows ``[f, torque_scale (p - ref) x f]``, contact-major
-    (rows ``i*cone_edges : (i+1)*cone_edges`` belong to contact ``i``). Leading batch dimensions
-    are broadcast; use `pad_contacts` + `contact_wrenches_batch` for ragged grasps.
+    Returns (..., n * r, 6) float64 with r = `rows_per_contact(cone_edges, torsion)`: rows
+    ``[f, torque_scale ((p - ref) x f + tau_n n)]``, contact-major (rows ``i*r : (i+1)*r`` belong to
+    contact ``i``: the cone edges, then the two torsion generators). Leading batch dimensions are
+    broadcast; use `pad_contacts` + `contact_wrenches_batch` for ragged grasps.
     """
     p = np.asarray(points, dtype=np.float64)
     if p.shape[-1:] != (3,) or p.ndim < 2:
@@ -131,6 +158,14 @@ def contact_wrenches(
     r = p - ref[..., None, :]
     tau = np.cross(r[..., :, None, :], f) * scale[..., None, None, None]
     w = np.concatenate([f, tau], axis=-1)
+    if not (math.isfinite(torsion) and torsion >= 0.0):
+        raise ValueError(f"torsion must be finite and >= 0, got {torsion}")
+    if torsion > 0.0:
+        rn = np.cross(r, n)[..., :, None, :]  # (..., n, 1, 3): moment of the pure normal force
+        sgn = np.array([1.0, -1.0])[:, None]  # (2, 1)
+        tau_s = (rn + sgn * float(torsion) * n[..., :, None, :]) * scale[..., None, None, None]
+        f_s = np.broadcast_to(n[..., :, None, :], tau_s.shape)
+        w = np.concatenate([w, np.concatenate([f_s, tau_s], axis=-1)], axis=-2)
     return w.reshape(*w.shape[:-3], w.shape[-3] * w.shape[-2], 6)
 
 
@@ -169,26 +204,29 @@ def contact_wrenches_batch(
     cone_edges: int = 8,
     torque_reference: Sequence[float] | np.ndarray = (0.0, 0.0, 0.0),
     torque_scale: float | np.ndarray = 1.0,
+    torsion: float = 0.0,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Wrenches of B grasps at once, padded.
 
     points, normals: (B, n, 3) float64 (m / unit inward, object frame), e.g. from `pad_contacts`.
     mu: float or (B,) float64. mask: (B, n) bool or None (all real). torque_reference: (3,) or
-    (B, 3) float64, m. torque_scale: float or (B,) float64, 1/m.
+    (B, 3) float64, m. torque_scale: float or (B,) float64, 1/m. torsion: m, soft-finger gamma
+    (0: hard contacts; see `contact_wrenches`).
 
-    Returns W (B, n * cone_edges, 6) float64 with the rows of padded contacts set to zero, and
-    wmask (B, n * cone_edges) bool. Zero rows are harmless to `is_force_closure_batch` (a zero
+    Returns W (B, n * r, 6) float64 (r = `rows_per_contact`) with the rows of padded contacts set to zero, and
+    wmask (B, n * r) bool. Zero rows are harmless to `is_force_closure_batch` (a zero
     wrench does not change the positive span), and `epsilon_quality_batch` drops them.
     """
-    W = contact_wrenches(points, normals, mu, cone_edges, torque_reference, torque_scale)
+    W = contact_wrenches(points, normals, mu, cone_edges, torque_reference, torque_scale, torsion)
+    r = rows_per_contact(cone_edges, torsion)
     if W.ndim != 3:
         raise ValueError(f"points: expected shape (B, n, 3), got {np.shape(points)}")
     if mask is None:
         wmask = np.ones(W.shape[:2], dtype=bool)
     else:
         mask = np.asarray(mask, dtype=bool)
-        if mask.shape != W.shape[:1] + (W.shape[1] // int(cone_edges),):
-            raise ValueError(f"mask: expected shape {W.shape[0], W.shape[1] // int(cone_edges)}, got {mask.shape}")
-        wmask = np.repeat(mask, int(cone_edges), axis=1)
+        if mask.shape != W.shape[:1] + (W.shape[1] // r,):
+            raise ValueError(f"mask: expected shape {W.shape[0], W.shape[1] // r}, got {mask.shape}")
+        wmask = np.repeat(mask, r, axis=1)
         W = np.where(wmask[..., None], W, 0.0)
     return W, wmask
