@@ -43,7 +43,7 @@ EVAL_STREAM = 1  # third spawn-key entry of the view streams (training samples u
 ROBUST_STREAM = 2  # ... of the perturbation streams
 FORMAT_VERSION = 2  # 2: records carry "protocols" (every protocol's scores, both denominators)
 # The protocols a task scores when its [evaluation] section names none, in order (the first is the headline).
-DEFAULT_PROTOCOLS = ("simox", "classical")
+DEFAULT_PROTOCOLS = ("simox", "classical", "soft")
 
 
 class EvaluationError(GraspbenchError, RuntimeError):
@@ -108,10 +108,11 @@ class EvaluationConfig:
         return self.protocols[0]
 
     def quality_protocols(self) -> list:
-        """The `QualityProtocol` of every name in `protocols`, in order."""
+        """The `QualityProtocol` of every name in `protocols`, in order, with `n_perturbations` set to
+        this section's `perturbations` (the count actually used, so the recorded values are true)."""
         from graspbench.quality import get_protocol
 
-        return [get_protocol(n) for n in self.protocols]
+        return [get_protocol(n, n_perturbations=self.perturbations) for n in self.protocols]
 
 
 def view_rng(seed: int, obj: str, k: int) -> np.random.Generator:
@@ -134,7 +135,7 @@ class ObjectEvaluator:
     def __init__(self, task, name: str, hand, polytopes, cfg: EvaluationConfig):
         from graspbench.dataset import ObjectGeometry, SampleConfig
         from graspbench.objects import load_object
-        from graspbench.planner import scorer_for
+        from graspbench.evaluation import ScorerSet
         from graspbench.render import DepthRenderer
         from graspbench.sim.scene import HandScene
 
@@ -145,7 +146,10 @@ class ObjectEvaluator:
         self.renderer = DepthRenderer.for_mesh(self.geom.vertices, self.geom.faces, self.camera, name=name)
         asset = load_object(name)
         self.scene = HandScene(hand, asset.mjcf_model())
-        self.scorer = scorer_for(asset, cfg.protocol)
+        # every protocol on the collision hulls (what the contacts lie on) and the volume centre of mass,
+        # as graspbench.planner.scorer_for
+        self.scorer = ScorerSet(cfg.quality_protocols(), asset.collision_vertices, asset.collision_faces,
+                                asset.center_of_mass)
 
     def close(self) -> None:
         self.renderer.close()
@@ -173,18 +177,19 @@ class ObjectEvaluator:
 
     def execute_and_score(self, k: int, T_cam_obj, depth, execution) -> dict[str, Any]:
         """Score one executed grasp (an `graspbench.execution.Execution`) at the object's true pose."""
-        from graspbench.evaluation import evaluate_grasp, evaluate_robustness
+        from graspbench.evaluation import evaluate_grasp, evaluate_robustness_all
         from graspbench.transforms import invert
 
         rec: dict[str, Any] = {
             "object": self.name, "sample_index": int(k), "status": execution.status, "reason": execution.reason,
             "valid": False, "avpp_needed": False, "avpp_distance": 0.0, "avpp_freed": True,
             "z_shift": float(execution.z_shift), "force_closure": False, "quality": 0.0, "epsilon": 0.0,
-            "robustness": 0.0, "contacts": 0, "perturbation_collisions": 0, "colliding_links": [],
+            "robustness": 0.0, "robustness_valid": 0.0, "contacts": 0, "perturbation_collisions": 0, "colliding_links": [],
             "T_cam_obj": np.asarray(T_cam_obj).tolist(),
             "T_cam_pred": None if execution.T_cam_pred is None else np.asarray(execution.T_cam_pred).tolist(),
             "T_cam_gcp": None if execution.T_cam_gcp is None else np.asarray(execution.T_cam_gcp).tolist(),
-            "object_pixels": int((depth > 0).sum()),
+            "object_pixels": int((depth > 0).sum()), "perturbations": 0,
+            "protocols": {p: empty_protocol_scores() for p in self.cfg.protocols},
         }
         if execution.avpp is not None:
             a = execution.avpp
@@ -197,17 +202,38 @@ class ObjectEvaluator:
             rec["reason"] = "the hand collides with the object after AVPP: " + ", ".join(ev.closing.colliding_links)
             rec["colliding_links"] = list(ev.closing.colliding_links)
             return rec
+        per = rec["protocols"]
+        for name, sc in ev.scores.items():
+            fc = bool(sc["force_closure"])
+            # the simox protocol's quality is Simox's; the epsilon measures' is their Ferrari–Canny epsilon
+            per[name].update(force_closure=fc, quality=float(sc["quality"]) if fc else 0.0)
         rec.update(valid=True, force_closure=bool(ev.force_closure), contacts=len(ev.contacts),
                    q=[round(float(x), 6) for x in ev.closing.q],
                    quality=float(ev.simox_quality) if ev.force_closure else 0.0,
                    epsilon=float(ev.epsilon), reason=ev.reason)
         if self.cfg.perturbations > 0 and ev.contacts:
-            rob = evaluate_robustness(self.scene, self.scorer, T_obj_gcp, self.cfg.preshape, n=self.cfg.perturbations,
-                                      seed=robustness_seed(self.cfg.seed, self.name, k), nominal=ev)
-            rec.update(robustness=float(rob.force_closure_rate_all), perturbation_collisions=int(rob.n_collision))
+            robs = evaluate_robustness_all(self.scene, self.scorer, T_obj_gcp, self.cfg.preshape,
+                                           n=self.cfg.perturbations, seed=robustness_seed(self.cfg.seed, self.name, k),
+                                           nominal=ev)
+            for name, rob in robs.items():
+                per[name].update(robustness=float(rob.force_closure_rate_all),
+                                 robustness_valid=float(rob.force_closure_rate_valid),
+                                 perturbation_force_closure=int(rob.n_force_closure))
+            head = robs[self.cfg.protocol]
+            rec.update(robustness=float(head.force_closure_rate_all),
+                       robustness_valid=float(head.force_closure_rate_valid),
+                       perturbation_collisions=int(head.n_collision), perturbations=int(head.n_tested))
         elif self.cfg.perturbations == 0:
-            rec["robustness"] = float(ev.force_closure)
+            rec["robustness"] = rec["robustness_valid"] = float(ev.force_closure)
+            for v in per.values():  # no displaced copies: the rate is the nominal decision, either denominator
+                v.update(robustness=float(v["force_closure"]), robustness_valid=float(v["force_closure"]))
         return rec
+
+
+def empty_protocol_scores() -> dict[str, Any]:
+    """One protocol's scores of a sample that is not scored (failed, invalid): all 0."""
+    return {"force_closure": False, "quality": 0.0, "robustness": 0.0, "robustness_valid": 0.0,
+            "perturbation_force_closure": 0}
 
 
 def wants_z_compensation(method, exec_cfg) -> bool:
@@ -404,15 +430,17 @@ def method_fingerprint(method) -> str:
 
 def evaluation_key(task, method_spec: str, fingerprint: str) -> str:
     """What a chunk's records depend on: the task sections the protocol reads, the method, its
-    fingerprint. Chunks written under another key are recomputed."""
+    fingerprint, the values of every quality protocol scored (a preset's change invalidates). Chunks
+    written under another key are recomputed."""
     from graspbench.tasks import canonical_json
 
     c = task.config
+    protocols = [p.to_dict() for p in EvaluationConfig.from_section(c.get("evaluation")).quality_protocols()]
     part = {"hand": c["hand"], "eval": c["objects"]["eval"], "camera": c["camera"], "dataset": c["dataset"],
             "planner": c["planner"], "evaluation": {k: v for k, v in (c.get("evaluation") or {}).items()
                                                     if k not in ("bootstrap", "examples", "chunk_size")},
             "execution": c.get("execution") or {}, "method": method_spec, "fingerprint": fingerprint,
-            "format": FORMAT_VERSION}
+            "format": FORMAT_VERSION, "protocols": protocols}
     return hashlib.sha256(canonical_json(part).encode()).hexdigest()[:24]
 
 
@@ -572,7 +600,8 @@ def _evaluate_locked(task, method_spec, method, cfg, key, fp, folder, work, work
         "task": task.name, "task_file": _rel(task.path), "task_hash": task.hash, "method": method_spec,
         "method_description": _portable(method.describe()), "method_fingerprint": fp, "evaluation_key": key,
         "samples_per_object": cfg.samples_per_object, "perturbations": cfg.perturbations, "seed": cfg.seed,
-        "protocol": cfg.protocol, "execution": task.config.get("execution") or {},
+        "protocol": cfg.protocol, "protocols": [p.to_dict() for p in cfg.quality_protocols()],
+        "execution": task.config.get("execution") or {},
         "commit": git_commit(), "versions": versions(),
         "command": command or f"python -m graspbench run --task {task.name} --method {method_spec}",
         "seconds": round(compute, 1), "wall_seconds_this_run": round(time.perf_counter() - t0, 1),
@@ -601,10 +630,10 @@ def write_results_folder(folder: Path, records: list[dict], objects: list[str], 
     """table1.md/.csv/.json, samples.csv, provenance.json and examples.png; then the leaderboard."""
     from graspbench import leaderboard, report
 
-    table = report.aggregate(records, seed=cfg.seed, n_boot=cfg.bootstrap, objects=objects)
+    table = report.aggregate(records, seed=cfg.seed, n_boot=cfg.bootstrap, objects=objects, protocols=cfg.protocols)
     title = f"Table I — task `{meta['task']}`, method `{meta['method']}`"
     files: dict[str, Any] = dict(report.write_table(folder, table, title=title, meta=meta))
-    files["samples"] = write_samples_csv(folder / "samples.csv", records)
+    files["samples"] = write_samples_csv(folder / "samples.csv", records, cfg.protocols)
     atomic_write_json(folder / "provenance.json", meta)
     files["provenance"] = folder / "provenance.json"
     try:
@@ -624,20 +653,30 @@ def write_results_folder(folder: Path, records: list[dict], objects: list[str], 
 
 
 SAMPLE_COLUMNS = ("object", "sample_index", "status", "valid", "avpp_needed", "avpp_distance", "z_shift",
-                  "force_closure", "robustness", "quality", "epsilon", "contacts", "perturbation_collisions",
-                  "object_pixels", "seconds", "reason")
+                  "force_closure", "robustness", "robustness_valid", "quality", "epsilon", "contacts", "perturbations",
+                  "perturbation_collisions", "object_pixels", "seconds", "reason")
+# per protocol P, after SAMPLE_COLUMNS: P:force_closure, P:quality, P:robustness, P:robustness_valid, ...
+PROTOCOL_SAMPLE_COLUMNS = ("force_closure", "quality", "robustness", "robustness_valid", "perturbation_force_closure")
 
 
-def write_samples_csv(path: Path, records: list[dict]) -> Path:
-    """One row per evaluated sample (the grasp poses stay in the work folder's chunk files)."""
+def write_samples_csv(path: Path, records: list[dict], protocols: tuple[str, ...] | None = None) -> Path:
+    """One row per evaluated sample (the grasp poses stay in the work folder's chunk files): the flat
+    columns (the headline protocol's scores), then every protocol's as `<protocol>:<field>`."""
     import csv
     import io
 
+    protocols = tuple(protocols if protocols is not None else (records[0].get("protocols") or {}) if records else ())
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
-    w.writerow(SAMPLE_COLUMNS)
+    w.writerow(list(SAMPLE_COLUMNS) + [f"{p}:{c}" for p in protocols for c in PROTOCOL_SAMPLE_COLUMNS])
+
+    def cell(v):
+        return f"{v:.6g}" if isinstance(v, float) else v
+
     for r in records:
-        w.writerow([(f"{r[c]:.6g}" if isinstance(r[c], float) else r[c]) for c in SAMPLE_COLUMNS])
+        per = r.get("protocols") or {}
+        w.writerow([cell(r.get(c, "")) for c in SAMPLE_COLUMNS]
+                   + [cell(per.get(p, {}).get(c, "")) for p in protocols for c in PROTOCOL_SAMPLE_COLUMNS])
     return atomic_write_text(path, buf.getvalue())
 
 

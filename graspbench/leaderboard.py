@@ -13,28 +13,42 @@ import warnings
 from pathlib import Path
 from typing import Any
 
-from graspbench.report import PAPER_MEAN, read_table
+from graspbench.report import FC_FOOTNOTE, PAPER_MEAN, protocol_value, read_table, table_protocols
 
 PAPER_NAME = "paper (Schmidt et al. 2018)"
 # Tasks whose objects and protocol are the paper's, so the paper's mean belongs beside them.
 PAPER_TASKS = ("table1", "table1-quick")
-HEADER = ["task", "method", "samples/object", "perturbations", "valid", "avg force closure", "fc lo", "fc hi",
-          "quality", "avpp", "nominal fc", "epsilon", "failures", "commit", "date"]
+HEADER = ["task", "method", "protocol", "samples/object", "perturbations", "valid", "avg force closure", "fc lo",
+          "fc hi", "avg force closure (colliding left out)", "quality", "avpp", "nominal fc", "epsilon", "failures",
+          "protocols", "commit", "date"]
+# Per protocol P (columns "P: <metric>"), after HEADER in the CSV; the Markdown's second table.
+PROTOCOL_FIELDS = (("avg force closure", "force_closure"), ("avg force closure (colliding left out)",
+                                                             "force_closure_valid"),
+                   ("nominal fc", "nominal_force_closure"), ("quality", "quality"))
+# The presets in this order first, then any other protocol a table names.
+PROTOCOL_ORDER = ("simox", "classical", "soft")
 
 
 def _row(path: Path, root: Path) -> dict[str, Any]:
     doc = read_table(path)
-    meta, m = doc.get("meta", {}) or {}, doc["table"]["mean"]
+    meta, t = doc.get("meta", {}) or {}, doc["table"]
+    m = t["mean"]
     task_dir, method_dir = path.parent.parent.name, path.parent.name
     ci = m.get("force_closure_ci") or [None, None]
-    return {
-        "task": str(meta.get("task", task_dir)), "method": str(meta.get("method", method_dir)),
+    names = table_protocols(t, meta)
+    row = {
+        "task": str(meta.get("task", task_dir)), "method": str(meta.get("method", method_dir)), "protocol": names[0],
         "samples/object": meta.get("samples_per_object"), "perturbations": meta.get("perturbations"),
         "valid": m.get("valid"), "avg force closure": m.get("force_closure"), "fc lo": ci[0], "fc hi": ci[1],
+        "avg force closure (colliding left out)": m.get("force_closure_valid"),
         "quality": m.get("quality"), "avpp": m.get("avpp"), "nominal fc": m.get("nominal_force_closure"),
-        "epsilon": m.get("epsilon"), "failures": m.get("failures"), "commit": meta.get("commit"),
-        "date": meta.get("date"), "source": str(path.relative_to(root)),
+        "epsilon": m.get("epsilon"), "failures": m.get("failures"), "protocols": " ".join(names),
+        "commit": meta.get("commit"), "date": meta.get("date"), "source": str(path.relative_to(root)),
+        "by_protocol": {},
     }
+    for p in names:
+        row["by_protocol"][p] = {f: protocol_value(m, p, key, t, meta)[0] for f, key in PROTOCOL_FIELDS}
+    return row
 
 
 def collect(results_root: Path) -> list[dict[str, Any]]:
@@ -48,11 +62,15 @@ def collect(results_root: Path) -> list[dict[str, Any]]:
         except Exception as exc:  # one broken file must not hide every other result
             warnings.warn(f"leaderboard: skipping {path}: {exc}")
     for task in sorted({r["task"] for r in rows} & set(PAPER_TASKS)):
-        rows.append({"task": task, "method": PAPER_NAME, "samples/object": None, "perturbations": 300,
-                     "valid": PAPER_MEAN["valid"], "avg force closure": PAPER_MEAN["force_closure"],
-                     "fc lo": None, "fc hi": None, "quality": PAPER_MEAN["quality"], "avpp": PAPER_MEAN["avpp"],
-                     "nominal fc": None, "epsilon": None, "failures": None, "commit": None, "date": None,
-                     "source": "graspbench.report.PAPER_MEAN"})
+        fc = PAPER_MEAN["force_closure"]  # one number; the paper does not say which denominator (both shown)
+        rows.append({"task": task, "method": PAPER_NAME, "protocol": "simox", "samples/object": 256,
+                     "perturbations": 300, "valid": PAPER_MEAN["valid"], "avg force closure": fc,
+                     "fc lo": None, "fc hi": None, "avg force closure (colliding left out)": fc,
+                     "quality": PAPER_MEAN["quality"], "avpp": PAPER_MEAN["avpp"], "nominal fc": None,
+                     "epsilon": None, "failures": None, "protocols": "simox", "commit": None, "date": None,
+                     "source": "graspbench.report.PAPER_MEAN",
+                     "by_protocol": {"simox": {"avg force closure": fc, "avg force closure (colliding left out)": fc,
+                                               "nominal fc": None, "quality": PAPER_MEAN["quality"]}}})
 
     def fc(r: dict) -> float:
         v = r["avg force closure"]
@@ -69,32 +87,70 @@ def _num(v: Any, fmt: str) -> str:
     return "–" if v is None else format(float(v), fmt)
 
 
+def protocol_columns(rows: list[dict[str, Any]]) -> list[str]:
+    """Every protocol some row has, presets first in PROTOCOL_ORDER."""
+    names = list(dict.fromkeys(p for r in rows for p in r.get("by_protocol", {})))
+    return [p for p in PROTOCOL_ORDER if p in names] + [p for p in names if p not in PROTOCOL_ORDER]
+
+
 def markdown(rows: list[dict[str, Any]]) -> str:
-    header = ["task", "method", "samples/object", "perturbations", "valid", "avg force closure (95% CI)", "quality",
-              "AVPP necessary", "nominal FC", "classical ε", "failures", "commit", "date"]
+    header = ["task", "method", "protocol", "samples/object", "perturbations", "valid", "avg force closure (95% CI)",
+              "avg FC, colliding copies left out", "quality", "AVPP necessary", "nominal FC", "classical ε", "failures",
+              "commit", "date"]
     lines = ["# Leaderboard", "",
              "Built from the `results/<task>/<method>/table1.json` files by `python -m graspbench leaderboard`; "
-             "means over objects (see each table1.md); the paper row is the mean of the paper's Table I.", "",
-             "| " + " | ".join(header) + " |", "|" + "|".join(["---"] * 2 + ["---:"] * (len(header) - 2)) + "|"]
+             "means over objects (see each table1.md); the paper row is the mean of the paper's Table I. The first "
+             "table is each run's headline protocol (column `protocol`); the second sets every protocol a run "
+             "scored side by side, on the same executed grasps. Average Force Closure has two denominators: "
+             "displaced copies that start in collision counted as failures, or left out.", "",
+             "| " + " | ".join(header) + " |", "|" + "|".join(["---"] * 3 + ["---:"] * (len(header) - 3)) + "|"]
+    paper_mark = lambda r: " †" if r["method"] == PAPER_NAME else ""  # noqa: E731
     for r in rows:
-        fc = _pct(r["avg force closure"])
+        fc = _pct(r["avg force closure"]) + paper_mark(r)
         if r["fc lo"] is not None and r["fc hi"] is not None:
             fc += f" [{100 * r['fc lo']:.1f}–{100 * r['fc hi']:.1f}%]"
-        cells = [r["task"], r["method"], "–" if r["samples/object"] is None else str(r["samples/object"]),
+        fcv = r.get("avg force closure (colliding left out)")
+        cells = [r["task"], r["method"], r.get("protocol") or "–",
+                 "–" if r["samples/object"] is None else str(r["samples/object"]),
                  "–" if r["perturbations"] is None else str(r["perturbations"]), _pct(r["valid"]), fc,
+                 ("not recorded" if fcv is None else _pct(fcv) + paper_mark(r)),
                  _num(r["quality"], ".3f"), _pct(r["avpp"]), _pct(r["nominal fc"]), _num(r["epsilon"], ".4f"),
                  "–" if r["failures"] is None else str(r["failures"]),
                  "–" if not r["commit"] else f"`{str(r['commit'])[:10]}`", "–" if not r["date"] else str(r["date"])]
         lines.append("| " + " | ".join(cells) + " |")
+    names = protocol_columns(rows)
+    lines += ["", FC_FOOTNOTE, "", "## Protocols side by side", "",
+              "Per protocol: average force closure with colliding copies counted as failures / left out, and the "
+              "protocol's quality (Simox's for simox, the Ferrari–Canny ε for classical and soft). "
+              "“not recorded”: the run did not score that protocol (nothing here is estimated).", ""]
+    head2 = ["task", "method"] + [f"{p}: avg FC (failures / left out)" for p in names] + [f"{p}: quality" for p in names]
+    lines += ["| " + " | ".join(head2) + " |", "|" + "|".join(["---"] * 2 + ["---:"] * (len(head2) - 2)) + "|"]
+    for r in rows:
+        bp = r.get("by_protocol", {})
+        fcs, qs = [], []
+        for p in names:
+            if p not in bp:
+                fcs.append("not recorded")
+                qs.append("not recorded")
+                continue
+            v = bp[p]
+            a, b = v["avg force closure"], v["avg force closure (colliding left out)"]
+            fcs.append(f"{_pct(a)}{paper_mark(r)} / {'not recorded' if b is None else _pct(b) + paper_mark(r)}")
+            qs.append(_num(v["quality"], ".3f" if p == "simox" else ".4f"))
+        lines.append("| " + " | ".join([r["task"], r["method"]] + fcs + qs) + " |")
     return "\n".join(lines) + "\n"
 
 
 def csv_text(rows: list[dict[str, Any]]) -> str:
+    names = protocol_columns(rows)
+    extra = [f"{p}: {f}" for p in names for f, _ in PROTOCOL_FIELDS]
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
-    w.writerow(HEADER + ["source"])
+    w.writerow(HEADER + extra + ["source"])
     for r in rows:
-        w.writerow(["" if r[k] is None else r[k] for k in HEADER + ["source"]])
+        per = [r.get("by_protocol", {}).get(p, {}).get(f) for p in names for f, _ in PROTOCOL_FIELDS]
+        w.writerow(["" if r.get(k) is None else r[k] for k in HEADER]
+                   + ["" if v is None else v for v in per] + [r["source"]])
     return buf.getvalue()
 
 

@@ -53,7 +53,9 @@ Schema (every key optional unless marked; SI units — m, rad — except keys wh
 
 Open sections — tables this module passes through unchecked, validated by the stage that reads them:
 `OPEN_SECTIONS` = model, evaluation, execution. Any other unknown section or key is an error naming
-the file.
+the file. One key of an open section is checked here, because a mistake in it should stop a run before
+any stage: `[evaluation] protocols` (a list of quality-protocol preset names, `graspbench.quality.
+parse_protocol_names`).
 """
 
 from __future__ import annotations
@@ -394,6 +396,13 @@ def parse_config(raw: dict[str, Any], path: Path | str) -> dict[str, Any]:
         if not isinstance(value, dict):
             raise TaskError(f"{where}: [{sec}] must be a table, got {value!r}")
         config[sec] = value
+    if "protocols" in config["evaluation"]:
+        from graspbench.quality import parse_protocol_names
+
+        try:
+            parse_protocol_names(config["evaluation"]["protocols"], f"{where} [evaluation] protocols")
+        except ValueError as exc:
+            raise TaskError(str(exc)) from None
     try:
         canonical_json(config)
     except ValueError as exc:

@@ -71,3 +71,43 @@ def test_robustness_is_seeded_and_counts_collisions_as_failures(setup):
     assert a.force_closure_rate_all > 0.3  # a good power grasp stays force closure under small errors
     assert a.to_dict() != c.to_dict() or a.n_force_closure == 40
     assert a.protocol["name"] == "simox" and a.protocol["n_perturbations"] == 300
+
+
+def test_several_protocols_on_one_closing_equal_each_protocol_alone(setup):
+    """A ScorerSet closes once and scores under each protocol: per protocol the same nominal decision
+    and quality as that protocol's own scorer, and the same robustness counts (the displaced closings
+    are shared, not re-drawn); soft contacts only add wrenches, so they never lose force closure."""
+    from graspbench.evaluation import ScorerSet, evaluate_robustness_all
+
+    hand, scene, mesh, T_gcp = setup
+    names = ("simox", "classical", "soft")
+    group = ScorerSet(names, mesh.vertices, mesh.faces, [0, 0, 0])
+    assert group.protocol.name == "simox" and list(group.scorers) == list(names)
+    T_edge = make_pose(t=-(np.array(hand.power_grasp_center) + [0, 0.04, 0])) @ hand.site_pose_in_base("gcp")
+    for T in (T_gcp, T_edge):
+        e = evaluate_grasp(scene, group, T)
+        for name in names:
+            alone = evaluate_grasp(scene, GraspScorer(name, mesh.vertices, mesh.faces, [0, 0, 0]), T)
+            assert e.scores[name]["force_closure"] == alone.force_closure, name
+            assert e.scores[name]["quality"] == pytest.approx(alone.quality, abs=1e-12), name
+        assert e.force_closure == e.scores["simox"]["force_closure"]
+        assert e.epsilon == pytest.approx(e.scores["classical"]["quality"], abs=1e-12)
+        rob = evaluate_robustness_all(scene, group, T, n=25, seed=5, nominal=e)
+        assert list(rob) == list(names)
+        for name in names:
+            alone = evaluate_robustness(scene, GraspScorer(name, mesh.vertices, mesh.faces, [0, 0, 0]), T, n=25, seed=5)
+            assert rob[name].to_dict() == alone.to_dict(), name
+        assert len({(r.n_tested, r.n_collision) for r in rob.values()}) == 1  # one set of closings
+        assert rob["soft"].n_force_closure >= rob["classical"].n_force_closure
+
+
+def test_protocols_with_different_perturbations_cannot_share_closings(setup):
+    from graspbench.evaluation import ScorerSet
+    from graspbench.quality import get_protocol
+
+    _, _, mesh, _ = setup
+    wide = get_protocol("classical").with_overrides(name="wide", perturbation_pos_bound=0.02)
+    with pytest.raises(ValueError, match="'simox' and 'wide' differ in perturbation_pos_bound"):
+        ScorerSet(["simox", wide], mesh.vertices, mesh.faces)
+    with pytest.raises(ValueError, match="repeat"):
+        ScorerSet(["simox", "simox"], mesh.vertices, mesh.faces)

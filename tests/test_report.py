@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 
 from graspbench import leaderboard
-from graspbench.report import COLUMNS, PAPER_MEAN, PAPER_TABLE1, aggregate, draw_examples, pick_examples, write_table
+from graspbench.report import (COLUMNS, PAPER_MEAN, PAPER_TABLE1, RecordFormatError, aggregate, draw_examples,
+                               markdown, pick_examples, read_csv_table, write_table)
 
 
 def _pose(z: float = 0.42, x: float = 0.0) -> list:
@@ -21,10 +22,18 @@ def _pose(z: float = 0.42, x: float = 0.0) -> list:
 
 
 def rec(obj: str, i: int, *, valid=True, robustness=0.5, quality=0.2, avpp=False, dist=0.0, fc=True,
-        epsilon=0.05, status="ok") -> dict:
+        epsilon=0.05, status="ok", robustness_valid=None, soft=None) -> dict:
+    """A record as the runner writes it: the flat (headline simox) scores and every protocol's; the
+    classical protocol's quality is `epsilon`; `soft`: the soft protocol's (fc, robustness, quality)."""
+    rv = robustness if robustness_valid is None else robustness_valid
+    sfc, srob, sq = soft if soft is not None else (fc, robustness, epsilon)
+    per = {"simox": {"force_closure": fc, "quality": quality, "robustness": robustness, "robustness_valid": rv},
+           "classical": {"force_closure": fc, "quality": epsilon, "robustness": robustness, "robustness_valid": rv},
+           "soft": {"force_closure": sfc, "quality": sq, "robustness": srob, "robustness_valid": srob}}
     return {"object": obj, "sample_index": i, "status": status, "reason": "" if status == "ok" else "boom",
             "valid": valid, "avpp_needed": avpp, "avpp_distance": dist, "avpp_freed": avpp, "z_shift": 0.0,
-            "force_closure": fc, "quality": quality, "epsilon": epsilon, "robustness": robustness, "contacts": 4,
+            "force_closure": fc, "quality": quality, "epsilon": epsilon, "robustness": robustness,
+            "robustness_valid": rv, "contacts": 4, "protocols": per,
             "T_cam_obj": _pose(0.42), "T_cam_pred": _pose(0.40, 0.01), "T_cam_gcp": _pose(0.38, 0.01), "seconds": 0.1}
 
 
@@ -101,29 +110,100 @@ def test_all_invalid_scores_zero():
     assert row["force_closure_ci"] == [0.0, 0.0]
 
 
+def _meta(**extra) -> dict:
+    from graspbench.quality import get_protocol
+
+    return {"task": "table1-quick", "method": "oracle", "samples_per_object": 4, "perturbations": 300,
+            "seed": 0, "commit": "abc123", "command": "python -m graspbench run", "seconds": 12.5, "date": "2024-01-01",
+            "protocol": "simox", "protocols": [get_protocol(n).to_dict() for n in ("simox", "classical", "soft")],
+            **extra}
+
+
 def test_write_table(tmp_path):
     t = aggregate(four_bleach() + [rec("mystery", 0)], n_boot=100)
-    meta = {"task": "table1-quick", "method": "oracle", "samples_per_object": 4, "perturbations": 300,
-            "seed": 0, "commit": "abc123", "command": "python -m graspbench run", "seconds": 12.5, "date": "2024-01-01"}
-    paths = write_table(tmp_path, t, title="Table I (test)", meta=meta)
+    paths = write_table(tmp_path, t, title="Table I (test)", meta=_meta())
     assert set(paths) == {"json", "csv", "md"}
     doc = json.loads(paths["json"].read_text())
     assert doc["meta"]["method"] == "oracle" and doc["table"]["objects"][0]["object"] == "bleach"
-    rows = list(csv.DictReader(paths["csv"].open()))
+    assert doc["table"]["protocols"] == ["simox", "classical", "soft"]
+    assert [p["name"] for p in doc["meta"]["protocols"]] == ["simox", "classical", "soft"]
+    rows = read_csv_table(paths["csv"])
     assert [r["object"] for r in rows] == ["bleach", "mystery", "mean"]
     assert float(rows[0]["force_closure"]) == pytest.approx(0.375)
+    assert float(rows[0]["soft:force_closure_valid"]) == pytest.approx(0.375)
     assert float(rows[0]["paper_valid"]) == pytest.approx(0.96)
     assert rows[1]["paper_valid"] == ""
     assert float(rows[2]["valid"]) == pytest.approx((0.5 + 1.0) / 2)
-    assert "force_closure_lo" in rows[0] and "avpp_hi" in rows[0]
+    assert "force_closure_lo" in rows[0] and "avpp_hi" in rows[0] and "classical:quality_hi" in rows[0]
+    head = paths["csv"].read_text().splitlines()[:4]
+    assert head[0].startswith("# headline protocol: simox; protocols: simox, classical, soft")
+    assert json.loads(head[3].split(": ", 1)[1])["contact_model"] == "soft"  # the values are stamped
     md = paths["md"].read_text()
     assert md.startswith("# Table I (test)")
-    assert "| bleach | 50% (96%) | 38% (84%) | 0.15 (0.32) | 50% (18%) |" in md
+    assert "| bleach | 50% (96%) | 38% (84%) | 38% (84%) | 0.15 (0.32) | 50% (18%) |" in md
     assert "| mystery | 100% (–) |" in md
     assert "**mean**" in md and "20.0 mm" in md
     assert "300 slightly displaced copies" in md
     assert "- task: table1-quick" in md and "`abc123`" in md
     assert "95% confidence intervals" in md
+    assert "definition not given in the paper" in md
+    assert "## Protocol `classical`" in md and "## Protocol `soft`" in md
+    assert "| contact_model | `hard` | `hard` | `soft` |" in md  # the protocols' values as a table
+
+
+def test_protocols_side_by_side_and_both_denominators():
+    """Per protocol, both denominators from the records' own numbers; invalid samples are 0 under every
+    protocol; the soft protocol's numbers are its own, not the headline's."""
+    recs = [rec("apple", 0, robustness=0.4, robustness_valid=0.8, fc=False, soft=(True, 0.9, 0.02)),
+            rec("apple", 1, robustness=0.6, robustness_valid=0.6, fc=True, soft=(True, 1.0, 0.04)),
+            rec("apple", 2, valid=False, robustness=0.9, soft=(True, 1.0, 0.5))]
+    t = aggregate(recs, n_boot=50)
+    row = t["objects"][0]
+    assert t["protocols"] == ["simox", "classical", "soft"]
+    assert row["force_closure"] == pytest.approx(1.0 / 3) and row["force_closure_valid"] == pytest.approx(1.4 / 3)
+    simox, soft = row["protocols"]["simox"], row["protocols"]["soft"]
+    assert simox["force_closure"] == pytest.approx(row["force_closure"])
+    assert simox["force_closure_valid"] == pytest.approx(1.4 / 3)
+    assert simox["nominal_force_closure"] == pytest.approx(1 / 3)
+    assert soft["force_closure"] == pytest.approx(1.9 / 3) and soft["nominal_force_closure"] == pytest.approx(2 / 3)
+    assert soft["quality"] == pytest.approx(0.06 / 3)  # the invalid sample's 0.5 does not count
+    for v in (simox, soft):
+        for k in ("force_closure", "force_closure_valid", "quality"):
+            lo, hi = v[f"{k}_ci"]
+            assert lo <= v[k] <= hi
+    assert t["mean"]["protocols"]["soft"]["force_closure"] == pytest.approx(soft["force_closure"])
+    json.dumps(t, allow_nan=False)
+    only = aggregate(recs, n_boot=50, protocols=("soft",))  # a subset, in the order given
+    assert list(only["objects"][0]["protocols"]) == ["soft"]
+
+
+def test_records_of_an_older_evaluation_are_a_clear_error():
+    old = {k: v for k, v in rec("cup", 7).items() if k != "protocols"}
+    with pytest.raises(RecordFormatError, match=r"cup #7: no per-protocol scores.*re-run the evaluation"):
+        aggregate([rec("cup", 0), old], n_boot=10)
+    with pytest.raises(RecordFormatError, match="no scores for protocol 'nosuch'"):
+        aggregate([rec("cup", 0)], n_boot=10, protocols=("simox", "nosuch"))
+
+
+def test_an_older_table_still_renders_its_one_protocol(tmp_path):
+    """table1.json from before the protocol set (no "protocols", no left-out denominator): the Markdown,
+    the leaderboard and the CSV show its one protocol and say what is not recorded."""
+    t = aggregate([rec("apple", i) for i in range(3)], n_boot=20)
+    for row in t["objects"] + [t["mean"]]:
+        row.pop("protocols")
+        row.pop("force_closure_valid")
+        row.pop("force_closure_valid_ci")
+    t.pop("protocols")
+    meta = _meta(task="table1-quick", method="dcnn")
+    meta.pop("protocols")
+    md = markdown(t, title="old", meta=meta)
+    assert "not recorded" in md and "Protocol values not recorded in this run" in md
+    write_table(tmp_path / "table1-quick" / "dcnn", t, title="old", meta=meta)
+    rows = leaderboard.collect(tmp_path)
+    (dcnn,) = [r for r in rows if r["method"] == "dcnn"]
+    assert dcnn["protocol"] == "simox" and dcnn["avg force closure (colliding left out)"] is None
+    text = leaderboard.markdown(rows)
+    assert "not recorded" in text
 
 
 def _write_result(root, task, method, fc, **meta_extra):
@@ -131,6 +211,7 @@ def _write_result(root, task, method, fc, **meta_extra):
     meta = {"task": task, "method": method, "samples_per_object": 3, "perturbations": 50, "commit": "c0ffee",
             "date": "2024-05-01", **meta_extra}
     write_table(root / task / method, t, title="t", meta=meta)
+    return t
 
 
 def test_leaderboard_rebuild(tmp_path):
@@ -153,9 +234,14 @@ def test_leaderboard_rebuild(tmp_path):
         ("table1-quick", "random")]  # paper mean FC 55.2%: between the two
     assert float(rows[1]["avg force closure"]) == pytest.approx(0.6)
     assert rows[1]["samples/object"] == "3" and rows[1]["commit"] == "c0ffee"
+    assert rows[1]["protocol"] == "simox" and rows[1]["protocols"] == "simox classical soft"
+    assert float(rows[1]["soft: avg force closure (colliding left out)"]) == pytest.approx(0.6)
+    assert float(rows[1]["classical: quality"]) == pytest.approx(0.05)
+    assert rows[2]["classical: quality"] == ""  # the paper has no classical protocol
     text = md.read_text()
     assert "python -m graspbench leaderboard" in text
-    assert f"{100 * PAPER_MEAN['force_closure']:.1f}%" in text
+    assert f"{100 * PAPER_MEAN['force_closure']:.1f}% †" in text and "definition not given in the paper" in text
+    assert "## Protocols side by side" in text and "soft: avg FC (failures / left out)" in text
     first = text
     with pytest.warns(UserWarning, match="broken"):
         leaderboard.rebuild(tmp_path)
