@@ -189,7 +189,8 @@ class ObjectEvaluator:
             "T_cam_pred": None if execution.T_cam_pred is None else np.asarray(execution.T_cam_pred).tolist(),
             "T_cam_gcp": None if execution.T_cam_gcp is None else np.asarray(execution.T_cam_gcp).tolist(),
             "object_pixels": int((depth > 0).sum()), "perturbations": 0,
-            "protocols": {p: empty_protocol_scores() for p in self.cfg.protocols},
+            # the headline (whose scores the flat keys hold) and every protocol's (JSON keeps no order)
+            "protocol": self.cfg.protocol, "protocols": {p: empty_protocol_scores() for p in self.cfg.protocols},
         }
         if execution.avpp is not None:
             a = execution.avpp

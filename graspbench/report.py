@@ -137,15 +137,22 @@ class RecordFormatError(ValueError):
 
 
 def record_protocols(records: list[dict]) -> tuple[str, ...]:
-    """The protocol names of a run's records (the first record's "protocols", in order); a
-    `RecordFormatError` naming the object and sample when a record has none."""
+    """The protocol names of a run's records: the first record's headline ("protocol"), then the rest
+    of its "protocols" (the presets in their usual order, then by name: stored JSON keeps no order);
+    a `RecordFormatError` naming the object and sample when a record has none."""
     for r in records:
         if not isinstance(r.get("protocols"), dict):
             raise RecordFormatError(
                 f"record {r.get('object')} #{r.get('sample_index')}: no per-protocol scores (\"protocols\"); it was "
                 "written by an evaluation before format 2 — re-run the evaluation (`python -m graspbench run`), "
                 "which recomputes such chunks")
-    return tuple(records[0]["protocols"]) if records else ()
+    if not records:
+        return ()
+    names = list(records[0]["protocols"])
+    head = records[0].get("protocol") if records[0].get("protocol") in names else None
+    order = ("simox", "classical", "soft")
+    rest = sorted((n for n in names if n != head), key=lambda n: (order.index(n) if n in order else len(order), n))
+    return tuple(([head] if head else []) + rest)
 
 
 def metric_keys(protocols=()) -> list[str]:

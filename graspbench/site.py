@@ -6,10 +6,16 @@ file, one small script (click-to-sort tables) and images — no server, nothing 
 it opens from the file system. Pages:
 
 * `index.html` — the leaderboard (every run, the paper's row marked, sortable by column), the protocol
-  comparison (both force-closure denominators, the quality protocol of each run), the robustness curves
-  that exist, and the result folders that could not be read, each with its reason;
-* `runs/<task>--<hand>--<method>.html` — per-object Table I beside the paper's values, per-object bar
-  charts with 95% CIs, both denominators per object, the robustness curve, the example grid, provenance.
+  comparison (every quality protocol a run scored — simox, classical, soft — with both force-closure
+  denominators and the quality), the robustness curves that exist, and the result folders that could not
+  be read, each with its reason;
+* `runs/<task>--<hand>--<method>.html` — per-object Table I of the headline protocol beside the paper's
+  values, per-object bar charts with 95% CIs, the protocols side by side (means and per object, both
+  denominators) with their recorded values, the robustness curve, the example grid, provenance.
+
+Tables written before the protocol set (no "protocols" in table1.json) show their one protocol; the
+denominator that leaves colliding copies out is then derived from samples.csv, and every other protocol
+is "not recorded in this run".
 
 A folder whose table1.json is missing or corrupt is listed as broken and everything else still builds.
 The output depends only on the results (no dates of its own), so rebuilding unchanged results changes
@@ -29,7 +35,8 @@ from typing import Any
 
 import numpy as np
 
-from graspbench.report import COLUMNS, PAPER_KEYS, PAPER_MEAN, read_table
+from graspbench.report import (COLUMNS, FC_FOOTNOTE, PAPER_KEYS, PAPER_MEAN, PROTOCOL_METRICS, protocol_dicts,
+                               protocol_label, protocol_value, read_table, table_protocols)
 
 SKIP_FOLDERS = ("benchmarks", "site")
 COPIED_FILES = ("table1.json", "table1.csv", "provenance.json", "robustness_curve.json")
@@ -83,6 +90,7 @@ tr.paper td { background: #fff6d6; font-style: italic; }
 span.badge { background: #c58a00; color: white; border-radius: 3px; padding: 0 0.35em; font-size: 0.75em;
              font-style: normal; margin-left: 0.3em; }
 span.ci, span.paper { color: #66727c; font-size: 0.9em; }
+span.dagger { color: #c58a00; font-weight: 600; cursor: help; }
 .broken { background: #fde8e8; border-left: 4px solid #c0392b; padding: 0.4em 0.8em; }
 .note { color: #4a555e; font-size: 0.9em; max-width: 70em; }
 img.plot { max-width: 100%; border: 1px solid #e3e8ec; }
@@ -124,6 +132,21 @@ class Run:
     @property
     def table(self) -> dict[str, Any]:
         return self.doc["table"]
+
+    @property
+    def protocols(self) -> list[str]:
+        """The protocols the run scored, headline first (one for a table from before the protocol set)."""
+        return table_protocols(self.table, self.meta)
+
+    def value(self, row: dict[str, Any], protocol: str, metric: str) -> tuple[Any, Any]:
+        """(value, ci) of a PROTOCOL_METRICS `metric` of `protocol` in a table row (`row["object"]` names
+        it); for an older table, the headline's left-out denominator comes from samples.csv (no CI)."""
+        v, ci = protocol_value(row, protocol, metric, self.table, self.meta)
+        if v is None and metric == "force_closure_valid" and protocol == self.protocols[0] and self.denominators:
+            d = (self.denominators["mean"] if row.get("object") == "mean"
+                 else self.denominators["objects"].get(row.get("object"), {}))
+            v, ci = d.get("valid"), None
+        return v, ci
 
 
 @dataclass
@@ -350,7 +373,7 @@ def _leaderboard(runs: list[Run]) -> str:
     entries: list[tuple[tuple, str]] = []  # (task, -force closure, method): the order of leaderboard.md
     for r in runs:
         m, meta = r.table["mean"], r.meta
-        den = (r.denominators or {}).get("mean", {}).get("valid")
+        den = r.value(m, r.protocols[0], "force_closure_valid")[0]
         commit = str(meta.get("commit") or "")
         entries.append(((r.task, -(_num(m.get("force_closure")) or -1.0), r.method),
             "<tr>" + f'<td class="l">{_e(r.task)}</td><td class="l">{_e(r.hand)}</td>'
@@ -360,7 +383,7 @@ def _leaderboard(runs: list[Run]) -> str:
             + (_td(den, "rate") if den is not None else '<td data-v="">not recorded</td>')
             + _td(m.get("quality"), "score") + _td(m.get("avpp"), "rate") + _td(m.get("nominal_force_closure"), "rate")
             + _td(m.get("epsilon"), "epsilon") + _td(m.get("failures"), "count")
-            + f'<td class="l">{_e(meta.get("protocol", "?"))}</td><td class="l"><code>{_e(commit[:10])}</code></td>'
+            + f'<td class="l">{_e(" · ".join(r.protocols))}</td><td class="l"><code>{_e(commit[:10])}</code></td>'
             + f'<td class="l">{_e(meta.get("date", ""))}</td></tr>'))
     for task in sorted({r.task for r in runs} & set(PAPER_TASKS)):
         hands = sorted({r.hand for r in runs if r.task == task})
@@ -368,40 +391,114 @@ def _leaderboard(runs: list[Run]) -> str:
             f'<tr class="paper"><td class="l">{_e(task)}</td><td class="l">{_e(", ".join(hands))}</td>'
             f'<td class="l" title="{_e(PAPER_NAME)}">Schmidt et al. 2018<span class="badge">paper</span></td>'
             + '<td data-v="256">256</td><td data-v="300">300</td>'
-            + _td(PAPER_MEAN["valid"], "rate") + _td(PAPER_MEAN["force_closure"], "rate")
-            + '<td data-v="">–</td>' + _td(PAPER_MEAN["quality"], "score") + _td(PAPER_MEAN["avpp"], "rate")
+            + _td(PAPER_MEAN["valid"], "rate") + _td(PAPER_MEAN["force_closure"], "rate", _DAGGER)
+            + _td(PAPER_MEAN["force_closure"], "rate", _DAGGER) + _td(PAPER_MEAN["quality"], "score")
+            + _td(PAPER_MEAN["avpp"], "rate")
             + '<td data-v="">–</td><td data-v="">–</td><td data-v="">–</td><td class="l">Simox</td>'
             + '<td class="l">–</td><td class="l">–</td></tr>'))
     lines += [h for _, h in sorted(entries, key=lambda e: e[0])]
     lines.append("</tbody></table></div>")
+    lines.append(f'<p class="note">Each run\u2019s headline protocol (the first of column “protocol”). {_e(FC_FOOTNOTE)}</p>')
     return "\n".join(lines)
 
 
-def _protocols(runs: list[Run]) -> str:
-    from graspbench.quality import protocol_names
+_DAGGER = ' <span class="dagger" title="definition not given in the paper">†</span>'
+_NOT_RECORDED = '<td data-v="">not recorded in this run</td>'
+PROTOCOL_ORDER = ("simox", "classical", "soft")
 
-    used = {str(r.meta.get("protocol", "")) for r in runs}
-    names = sorted(protocol_names(), key=lambda p: (p not in used, p))
+
+def _protocol_names(runs: list[Run]) -> list[str]:
+    names = list(dict.fromkeys(p for r in runs for p in r.protocols))
+    return [p for p in PROTOCOL_ORDER if p in names] + [p for p in names if p not in PROTOCOL_ORDER] or ["simox"]
+
+
+def _score_kind(name: str, run: Run | None = None) -> str:
+    d = protocol_dicts(run.meta if run else {}).get(name)
+    simox = d.get("measure") == "simox" if d else name == "simox"
+    return "score" if simox else "epsilon"
+
+
+def _protocols(runs: list[Run]) -> str:
+    names = _protocol_names(runs)
     head = ["task", "method"] + [f"{p}: avg FC (colliding = failure)" for p in names] + \
-           [f"{p}: avg FC (colliding left out)" for p in names]
-    out = ['<table class="sortable" id="protocols"><thead><tr>' + "".join(f"<th>{_e(h)}</th>" for h in head)
-           + "</tr></thead><tbody>"]
+           [f"{p}: avg FC (colliding left out)" for p in names] + [f"{p}: quality" for p in names]
+    out = ['<div class="wide"><table class="sortable" id="protocols"><thead><tr>'
+           + "".join(f"<th>{_e(h)}</th>" for h in head) + "</tr></thead><tbody>"]
     for r in sorted(runs, key=lambda r: (r.task, r.method)):
-        run_protocol = str(r.meta.get("protocol", ""))
-        den = (r.denominators or {}).get("mean", {})
-        cells_all, cells_valid = [], []
+        m = r.table["mean"]
+        cells = {k: [] for k in ("force_closure", "force_closure_valid", "quality")}
         for p in names:
-            if p == run_protocol:
-                cells_all.append(_td(r.table["mean"].get("force_closure"), "rate"))
-                cells_valid.append(_td(den.get("valid"), "rate") if den.get("valid") is not None
-                                   else '<td data-v="">not recorded in this run</td>')
-            else:
-                cells_all.append('<td data-v="">not recorded in this run</td>')
-                cells_valid.append('<td data-v="">not recorded in this run</td>')
+            for k in cells:
+                v, _ci = r.value(m, p, k) if p in r.protocols else (None, None)
+                cells[k].append(_td(v, _score_kind(p, r) if k == "quality" else "rate") if v is not None
+                                else _NOT_RECORDED)
         out.append(f'<tr><td class="l">{_e(r.task)}</td><td class="l"><a href="{_e(r.page)}">{_e(r.method)}</a></td>'
-                   + "".join(cells_all + cells_valid) + "</tr>")
-    out.append("</tbody></table>")
+                   + "".join(c for k in cells for c in cells[k]) + "</tr>")
+    out.append("</tbody></table></div>")
     return "\n".join(out)
+
+
+def _protocol_section(run: Run) -> list[str]:
+    """The run page's protocols side by side: means with CIs, per object (both denominators, quality),
+    and the recorded values of every protocol."""
+    t, names = run.table, run.protocols
+    metrics = [(k, h, kind) for k, h, kind, _src in PROTOCOL_METRICS]
+    body = ['<h2 id="protocols">Quality protocols side by side</h2>',
+            '<p class="note">Every protocol scored on the same executed grasps and the same displaced copies (one '
+            "closing per pose). Average Force Closure with displaced copies that start in collision counted as "
+            "failures (Simox’s <code>forceClosureRateCol</code>) and left out (Simox’s "
+            "<code>forceClosureRate</code>). Quality: Simox’s for simox, the Ferrari–Canny ε for classical and "
+            "soft. " + _e(FC_FOOTNOTE) + "</p>"]
+    body.append('<table class="sortable" id="protocol-means"><thead><tr><th>protocol</th>'
+                + "".join(f"<th>{_e(h)}</th>" for _k, h, _kind in metrics) + "</tr></thead><tbody>")
+    p_mean = t.get("paper", {}).get("mean", {})
+    if p_mean and "simox" in names:
+        body.append('<tr class="paper"><td class="l">paper (Schmidt et al. 2018, Simox)<span class="badge">paper'
+                    "</span></td>" + _td(p_mean.get("force_closure"), "rate", _DAGGER)
+                    + _td(p_mean.get("force_closure"), "rate", _DAGGER) + '<td data-v="">–</td>'
+                    + _td(p_mean.get("quality"), "score") + "</tr>")
+    for p in names:
+        cells = []
+        for k, _h, kind in metrics:
+            v, ci = run.value(t["mean"], p, k)
+            kind = _score_kind(p, run) if k == "quality" else kind
+            cells.append(_td(v, kind, _ci(kind, ci)) if v is not None else '<td data-v="">not recorded</td>')
+        label = protocol_label(p, run.meta) + (" — headline" if p == names[0] else "")
+        body.append(f'<tr><td class="l">{_e(label)}</td>' + "".join(cells) + "</tr>")
+    body.append("</tbody></table>")
+    if len(names) > 1 or isinstance(t.get("protocols"), list):
+        head = ["object"] + [f"{p}: {lab}" for p in names for lab in ("FC, colliding = failure", "FC, colliding left out",
+                                                                       "quality")]
+        body.append('<div class="wide"><table class="sortable" id="protocol-objects"><thead><tr>'
+                    + "".join(f"<th>{_e(h)}</th>" for h in head) + "</tr></thead><tbody>")
+
+        def row(r: dict) -> str:
+            cells = [f'<td class="l">{_e(r["object"])}</td>']
+            for p in names:
+                for k in ("force_closure", "force_closure_valid", "quality"):
+                    v, _ci = run.value(r, p, k)
+                    kind = _score_kind(p, run) if k == "quality" else "rate"
+                    cells.append(_td(v, kind) if v is not None else '<td data-v="">not recorded</td>')
+            return "<tr>" + "".join(cells) + "</tr>"
+
+        body += [row(r) for r in t["objects"]]
+        body.append("</tbody><tfoot>" + row(t["mean"]) + "</tfoot></table></div>")
+    dicts = protocol_dicts(run.meta)
+    if dicts:
+        fields = list(dict.fromkeys(k for p in names if p in dicts for k in dicts[p] if k != "name"))
+        body.append('<p class="note">The recorded values of each protocol (<code>QualityProtocol.to_dict()</code>):</p>'
+                    '<table id="protocol-values"><thead><tr><th>field</th>'
+                    + "".join(f"<th>{_e(p)}</th>" for p in names if p in dicts) + "</tr></thead><tbody>"
+                    + "".join(f'<tr><td class="l">{_e(f)}</td>'
+                              + "".join(f'<td class="l"><code>{_e(dicts[p].get(f, "–"))}</code></td>'
+                                        for p in names if p in dicts) + "</tr>" for f in fields)
+                    + "</tbody></table>")
+    else:
+        others = [p for p in PROTOCOL_ORDER if p not in names]
+        body.append(f'<p class="note">This run was written before the protocol set: protocol '
+                    f"<code>{_e(names[0])}</code> only; {_e(', '.join(others))}: not recorded in this run. Its "
+                    "protocol values were not recorded.</p>")
+    return body
 
 
 def _curve_table(curve: dict[str, Any]) -> str:
@@ -436,44 +533,61 @@ def _run_page(run: Run, images: dict[str, str]) -> str:
     p_obj, p_mean = paper.get("objects", {}), paper.get("mean", {})
     den = run.denominators or {}
     cols = {c.key: c for c in COLUMNS}
-    head = (["object", "samples"] + [cols[k].header + " (paper)" for k in PAPER_KEYS]
-            + ["FC, colliding copies left out", "nominal FC", "classical ε", "AVPP distance", "failures"])
+    names = run.protocols
+    simox_head = _score_kind(names[0], run) == "score"
+    fc_paper = " (paper †)" if simox_head else ""
+    head = (["object", "samples", cols["valid"].header + " (paper)",
+             "Average Force Closure, colliding copies = failures" + fc_paper,
+             "Average Force Closure, colliding copies left out" + fc_paper,
+             cols["quality"].header + (" (paper)" if simox_head else ""), cols["avpp"].header + " (paper)",
+             "nominal FC", "classical ε", "AVPP distance", "failures"])
     body = [f'<p class="note">Task <code>{_e(run.task)}</code>, hand <code>{_e(run.hand)}</code>, method '
             f'<code>{_e(run.method)}</code>: {_e(meta.get("samples_per_object", "?"))} samples per object, '
-            f'{_e(meta.get("perturbations", "?"))} displaced copies per grasp, quality protocol '
-            f'<code>{_e(meta.get("protocol", "?"))}</code>. Each cell: ours, its 95% bootstrap CI, and the paper’s '
+            f'{_e(meta.get("perturbations", "?"))} displaced copies per grasp, quality protocols '
+            f'<code>{_e(", ".join(names))}</code> (the table below is the headline, <code>{_e(names[0])}</code>; '
+            '<a href="#protocols">all side by side</a>). Each cell: ours, its 95% bootstrap CI, and the paper’s '
             "value on the paper’s object of that name (ours are graspbench’s stand-ins; for orientation, not an exact "
-            "match). Click a header to sort.</p>"]
+            "match; the paper’s force closure and quality are Simox’s, so they stand beside the simox protocol "
+            "only). Click a header to sort.</p>"]
     for prob in run.problems:
         body.append(f'<p class="broken">{_e(prob)}</p>')
-    body.append('<h2 id="table">Per-object results beside the paper</h2>')
+    body.append(f'<h2 id="table">Per-object results beside the paper (protocol {_e(names[0])})</h2>')
     body.append('<div class="wide"><table class="sortable" id="objects"><thead><tr>' + "".join(f"<th>{_e(h)}</th>" for h in head)
                 + "</tr></thead><tbody>")
 
-    def row(r: dict, p: dict, d: dict | None, cls: str = "") -> str:
+    def row(r: dict, p: dict, cls: str = "") -> str:
         cells = [f'<td class="l">{_e(r["object"])}</td>', _td(r.get("samples"), "count")]
-        for k in PAPER_KEYS:
+        for k, pk in (("valid", "valid"), ("force_closure", "force_closure"), ("force_closure_valid", "force_closure"),
+                      ("quality", "quality"), ("avpp", "avpp")):
             kind = cols[k].kind
-            extra = _ci(kind, r.get(f"{k}_ci")) + (f' <span class="paper">({_fmt(kind, p[k])})</span>' if k in p else "")
-            cells.append(_td(r.get(k), kind, extra))
-        dv = None if d is None else d.get("valid")
-        cells.append(_td(dv, "rate") if dv is not None else '<td data-v="">not recorded</td>')
+            v, ci = (r.get(k), r.get(f"{k}_ci")) if k != "force_closure_valid" else run.value(r, names[0], k)
+            shown = pk in ("valid", "avpp") or simox_head
+            mark = _DAGGER if pk == "force_closure" else ""
+            extra = _ci(kind, ci) + (f' <span class="paper">({_fmt(kind, p[pk])}{mark})</span>'
+                                     if shown and pk in p else "")
+            cells.append(_td(v, kind, extra) if v is not None or k != "force_closure_valid"
+                         else '<td data-v="">not recorded</td>')
         cells += [_td(r.get("nominal_force_closure"), "rate"), _td(r.get("epsilon"), "epsilon"),
                   _td(r.get("avpp_distance_mm"), "mm"), _td(r.get("failures"), "count")]
         return f'<tr{cls}>' + "".join(cells) + "</tr>"
 
     for r in t["objects"]:
-        body.append(row(r, p_obj.get(r["object"], {}), den.get("objects", {}).get(r["object"])))
-    body.append("</tbody><tfoot>" + row(t["mean"], p_mean, den.get("mean"), ' class="mean"') + "</tfoot></table></div>")
+        body.append(row(r, p_obj.get(r["object"], {})))
+    body.append("</tbody><tfoot>" + row(t["mean"], p_mean, ' class="mean"') + "</tfoot></table></div>")
+    if simox_head:
+        body.append(f'<p class="note">{_e(FC_FOOTNOTE)}</p>')
     if "bars" in images:
         body.append('<h2 id="bars">Per object, with 95% confidence intervals</h2>'
                     f'<img class="plot" src="{_e(images["bars"])}" alt="per-object bar charts of {_e(run.slug)}">')
-    body.append('<h2 id="denominators">Protocol: the two force-closure denominators</h2>')
-    if den.get("objects"):
+    body += _protocol_section(run)
+    legacy = not isinstance(t.get("protocols"), list)  # else both denominators of every protocol are above
+    if legacy and den.get("objects"):
+        body.append('<h2 id="denominators">The two force-closure denominators (derived)</h2>')
         body.append('<p class="note">Average Force Closure with displaced copies that start in collision counted as '
-                    "failures (Table I’s choice, the table above) and with them left out, per object; from each "
-                    "sample’s robustness and collision count in samples.csv. Other quality protocols ("
-                    + _e(", ".join(_other_protocols(meta))) + "): not recorded in this run.</p>")
+                    "failures (the table above) and with them left out, per object; derived from each "
+                    "sample’s robustness and collision count in samples.csv (this table1.json is older than the "
+                    "protocol set). Other quality protocols (" + _e(", ".join(_other_protocols(run)))
+                    + "): not recorded in this run.</p>")
         body.append('<table class="sortable"><thead><tr><th>object</th><th>colliding = failure</th>'
                     "<th>colliding left out</th><th>difference</th></tr></thead><tbody>")
         for name, d in den["objects"].items():
@@ -487,9 +601,9 @@ def _run_page(run: Run, images: dict[str, str]) -> str:
         if den.get("unrecoverable"):
             body.append(f'<p class="broken">{den["unrecoverable"]} samples: the count of force-closure copies is not '
                         "a whole number of the recorded perturbations; their objects show “not recorded”.</p>")
-    else:
+    elif legacy:
         body.append('<p class="note">The denominator that leaves colliding copies out: not recorded in this run '
-                    "(no samples.csv).</p>")
+                    "(an older table1.json and no samples.csv).</p>")
     body.append('<h2 id="curve">Robustness curve</h2>')
     if run.curve is not None and "curve" in images:
         body.append(f'<img class="plot" src="{_e(images["curve"])}" alt="robustness curve of {_e(run.slug)}">')
@@ -517,10 +631,8 @@ def _run_page(run: Run, images: dict[str, str]) -> str:
     return _page(f"{run.task} · {run.hand} · {run.method}", "\n".join(body), 1)
 
 
-def _other_protocols(meta: dict[str, Any]) -> list[str]:
-    from graspbench.quality import protocol_names
-
-    return [p for p in protocol_names() if p != meta.get("protocol")] or ["none"]
+def _other_protocols(run: Run) -> list[str]:
+    return [p for p in PROTOCOL_ORDER if p not in run.protocols] or ["none"]
 
 
 def _index(runs: list[Run], broken: list[Broken], curve_images: dict[str, str], notes: list[str]) -> str:
@@ -529,9 +641,11 @@ def _index(runs: list[Run], broken: list[Broken], curve_images: dict[str, str], 
             "of its Table I). Click a column header to sort; click a method for its per-object page. Rebuilt by "
             "<code>python -m graspbench report</code>.</p>", '<h2 id="leaderboard-h">Leaderboard</h2>', _leaderboard(runs)]
     body.append('<h2 id="protocols">Protocol comparison</h2><p class="note">Average Force Closure under each quality '
-                "protocol and both denominators: displaced copies that start in collision counted as failures (Table "
-                "I’s choice) or left out (derived from each sample’s collision count in samples.csv). A protocol a "
-                "run did not use is “not recorded in this run”: nothing here is estimated.</p>")
+                "protocol and both denominators — displaced copies that start in collision counted as failures or "
+                "left out — and each protocol’s quality (Simox’s for simox, the Ferrari–Canny ε for classical and "
+                "soft), all on the same executed grasps of a run. For runs older than the protocol set the left-out "
+                "denominator is derived from samples.csv. A protocol a run did not score is “not recorded in this "
+                "run”: nothing here is estimated. " + _e(FC_FOOTNOTE) + "</p>")
     body.append(_protocols(runs))
     body.append('<h2 id="curves">Robustness curves</h2>')
     if curve_images:

@@ -253,6 +253,75 @@ def test_a_chunk_of_another_configuration_is_recomputed(task, fresh):
     assert second["T_cam_obj"] == first["T_cam_obj"]  # the view depends on (seed, object, k) only
 
 
+def test_every_protocol_scores_the_same_closings_with_both_denominators(task, fresh):
+    """Each record carries every protocol's nominal score and robustness under both denominators, from
+    one set of closings: the same collision count for all, rates that are whole counts over it; the
+    flat columns are the headline's; reordering the protocols changes the headline, not the numbers."""
+    t = task.with_overrides(evaluation={"samples_per_object": 3})
+    res = evaluate(t, "centroid", workers=1)
+    recs = records(t, "centroid")
+    assert res.table["protocols"] == ["simox", "classical", "soft"]
+    assert [p["name"] for p in res.provenance["protocols"]] == ["simox", "classical", "soft"]
+    assert res.provenance["protocols"][0]["n_perturbations"] == 5  # the count used, not the preset's 300
+    scored = [r for r in recs if r["valid"] and r["perturbations"]]
+    assert scored, "no valid grasp with perturbations: the test checks nothing"
+    for r in recs:
+        assert sorted(r["protocols"]) == ["classical", "simox", "soft"] and r["protocol"] == "simox"
+        simox = r["protocols"]["simox"]
+        assert (r["robustness"], r["robustness_valid"], r["force_closure"]) == (
+            simox["robustness"], simox["robustness_valid"], simox["force_closure"])
+        n, col = r["perturbations"], r["perturbation_collisions"]
+        for name, v in r["protocols"].items():
+            if not r["valid"]:
+                assert v == {"force_closure": False, "quality": 0.0, "robustness": 0.0, "robustness_valid": 0.0,
+                             "perturbation_force_closure": 0}, name
+                continue
+            k = v["perturbation_force_closure"]
+            assert v["robustness"] == pytest.approx(k / n if n else 0.0), name
+            assert v["robustness_valid"] == pytest.approx(k / (n - col) if n > col else 0.0), name
+            assert v["robustness_valid"] >= v["robustness"]
+        if r["valid"]:  # soft contacts add wrenches to the classical ones: never less force closure
+            assert r["protocols"]["soft"]["perturbation_force_closure"] >= r["protocols"]["classical"][
+                "perturbation_force_closure"]
+    row = res.table["objects"][0]
+    for name in ("simox", "classical", "soft"):
+        got = row["protocols"][name]
+        assert got["force_closure"] == pytest.approx(np.mean([r["protocols"][name]["robustness"] for r in recs]))
+        assert got["force_closure_valid"] == pytest.approx(
+            np.mean([r["protocols"][name]["robustness_valid"] for r in recs]))
+    md = (res.folder / "table1.md").read_text()
+    assert "## Protocol `soft`" in md and "definition not given in the paper" in md
+    samples = (res.folder / "samples.csv").read_text().splitlines()[0].split(",")
+    assert "soft:robustness_valid" in samples and "robustness_valid" in samples
+
+    swapped = task.with_overrides(evaluation={"samples_per_object": 3, "protocols": ["soft", "simox"]})
+    res2 = evaluate(swapped, "centroid", workers=1)
+    assert res2.new_samples == 3  # another protocol set is another configuration: recomputed
+    again = records(swapped, "centroid")
+    for r, r0 in zip(again, recs):
+        assert sorted(r["protocols"]) == ["simox", "soft"] and r["protocol"] == "soft"
+        assert r["protocols"]["soft"] == r0["protocols"]["soft"] and r["protocols"]["simox"] == r0["protocols"]["simox"]
+        assert r["robustness"] == r["protocols"]["soft"]["robustness"]  # the flat columns follow the headline
+    assert res2.table["mean"]["force_closure"] == pytest.approx(res.table["mean"]["protocols"]["soft"]["force_closure"])
+
+
+def test_protocol_names_are_checked_when_the_task_is_read(task, fresh, tmp_path):
+    from graspbench.benchmark import EvaluationConfig
+    from graspbench.tasks import TaskError
+
+    bad = tmp_path / "badprot.toml"
+    bad.write_text(TASK.replace('name = "tiny"', 'name = "badprot"') + 'protocols = ["simox", "hard"]\n')
+    with pytest.raises(TaskError, match=re.escape(f"{bad} [evaluation] protocols: entry 2, 'hard', is not a quality "
+                                                  "protocol; known: classical, simox, soft")):
+        load_task(bad)
+    with pytest.raises(TaskError, match="listed twice"):
+        task.with_overrides(evaluation={"protocols": ["soft", "soft"]})
+    with pytest.raises(TaskError, match="must be a list of protocol names"):
+        task.with_overrides(evaluation={"protocols": "simox"})
+    with pytest.raises(EvaluationError, match=r"protocols = \['classical'\]"):  # the old key says what to write
+        EvaluationConfig.from_section({"protocol": "classical"})
+
+
 def test_a_locked_results_folder_is_an_error_naming_it(task, fresh):
     folder = results_folder("tiny", "centroid")
     with folder_lock(folder):
@@ -380,7 +449,7 @@ def test_run_command_writes_every_result_file_and_a_leaderboard_row(task, fresh,
     assert len(samples) == 1 + 2 and samples[0].startswith("object,sample_index")
     assert [row["object"] for row in table["objects"]] == ["ball"]
     board = (results_dir() / "leaderboard.md").read_text()
-    assert re.search(r"\| tiny \| centroid \| 2 \| 5 \|", board), board
+    assert re.search(r"\| tiny \| centroid \| simox \| 2 \| 5 \|", board), board
     # a second run finds every chunk done and rewrites the same table
     assert main(["run", "--task", "tiny", "--method", "centroid", "--workers", "1"]) == 0
     assert json.loads((folder / "table1.json").read_text())["table"] == table

@@ -33,7 +33,7 @@ def rec(obj: str, i: int, *, valid=True, robustness=0.5, quality=0.2, avpp=False
     return {"object": obj, "sample_index": i, "status": status, "reason": "" if status == "ok" else "boom",
             "valid": valid, "avpp_needed": avpp, "avpp_distance": dist, "avpp_freed": avpp, "z_shift": 0.0,
             "force_closure": fc, "quality": quality, "epsilon": epsilon, "robustness": robustness,
-            "robustness_valid": rv, "contacts": 4, "protocols": per,
+            "robustness_valid": rv, "contacts": 4, "protocol": "simox", "protocols": per,
             "T_cam_obj": _pose(0.42), "T_cam_pred": _pose(0.40, 0.01), "T_cam_gcp": _pose(0.38, 0.01), "seconds": 0.1}
 
 

@@ -62,7 +62,12 @@ def test_committed_results_build_every_page(committed_site):
         for img in ("bars.png", "examples.jpg"):
             assert (site.path.parent / "runs" / run.slug / img).stat().st_size > 10_000
             assert f'src="{run.slug}/{img}"' in page
-        assert "not recorded in this run" in page  # the classical protocol was not run
+        if isinstance(run.table.get("protocols"), list):  # a run of the protocol set: every protocol's columns
+            for name in run.protocols:
+                assert f"<th>{name}: FC, colliding left out</th>" in page
+            assert 'id="protocol-values"' in page and "definition not given in the paper" in page
+        else:  # a table from before the protocol set: one protocol, the others said to be missing
+            assert "not recorded in this run" in page
         for obj in run.table["objects"]:
             assert f">{obj['object']}</td>" in page
 
@@ -273,3 +278,38 @@ def test_no_results_folder_gives_an_empty_site(tmp_path):
     site = build_site(tmp_path / "no-such-results", tmp_path / "site")
     assert site.runs == [] and site.broken == []
     assert "No robustness_curve.json" in site.path.read_text()
+
+
+def test_a_run_of_the_protocol_set_shows_every_protocol_side_by_side(tmp_path):
+    """A table1.json with the protocol set: the run page and the index show each protocol's numbers
+    (both denominators, quality) from the table, its recorded values, and the paper's mark."""
+    from test_report import rec
+
+    from graspbench.benchmark import write_samples_csv
+    from graspbench.quality import get_protocol
+    from graspbench.report import aggregate, write_table
+
+    recs = [rec("apple", 0, robustness=0.4, robustness_valid=0.8, soft=(True, 0.9, 0.02)),
+            rec("apple", 1, robustness=0.6, soft=(True, 0.7, 0.04)),
+            rec("cup", 0, robustness=0.2, robustness_valid=0.25, soft=(True, 0.3, 0.01))]
+    t = aggregate(recs, n_boot=20)
+    meta = {"task": "table1-quick", "method": "dcnn", "samples_per_object": 2, "perturbations": 10, "seed": 0,
+            "protocol": "simox", "protocols": [get_protocol(n, n_perturbations=10).to_dict()
+                                               for n in ("simox", "classical", "soft")]}
+    folder = tmp_path / "results" / "table1-quick" / "dcnn"
+    write_table(folder, t, title="t", meta=meta)
+    write_samples_csv(folder / "samples.csv", recs, ("simox", "classical", "soft"))
+    site = build_site(tmp_path / "results", tmp_path / "site")
+    (run,) = site.runs
+    assert run.problems == [] and run.protocols == ["simox", "classical", "soft"]
+    page = (site.path.parent / run.page).read_text()
+    soft = t["mean"]["protocols"]["soft"]
+    assert soft["force_closure"] == pytest.approx(((0.9 + 0.7) / 2 + 0.3) / 2)
+    assert f'data-v="{soft["force_closure"]!r}"' in page and f'data-v="{soft["force_closure_valid"]!r}"' in page
+    assert f'data-v="{t["mean"]["force_closure_valid"]!r}"' in page  # the headline's left-out denominator
+    assert "<code>soft</code>" in page and 'id="protocol-values"' in page and "patch_radius" in page
+    assert "definition not given in the paper" in page
+    index = site.path.read_text()
+    protocols = index[index.index('<table class="sortable" id="protocols"'):index.index('id="curves"')]
+    assert "not recorded in this run" not in protocols
+    assert f'data-v="{soft["quality"]!r}"' in protocols
