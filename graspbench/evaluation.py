@@ -24,9 +24,12 @@ from graspbench.quality import (
     SIMOX_FC_SLACK,
     QualityProtocol,
     check_shared_perturbations,
+    contact_wrenches_batch,
     get_protocol,
     is_force_closure,
+    is_force_closure_batch,
     object_wrench_space,
+    pad_contacts,
     perturbation_matrices,
     sample_pose_perturbations,
     simox_contact_wrenches,
@@ -115,14 +118,20 @@ class GraspScorer:
 
 
     def force_closure_many(self, points: list[np.ndarray], normals: list[np.ndarray]) -> np.ndarray:
-        """`force_closure_points` for many contact sets at once: `(len(points),)` bool. The Simox
-        wrenches of all sets are built in one vectorised call (row by row the same numbers as one
-        set at a time), then each set is decided."""
+        """`force_closure_points` for many contact sets at once: `(len(points),)` bool; `points[i]`,
+        `normals[i]`: `(k_i, 3)` m / unit inward, object frame. Simox measure: the wrenches of all sets
+        are built in one vectorised call (row by row the same numbers as one set at a time), then each
+        set is decided. Epsilon measures: the sets padded and decided by `is_force_closure_batch` (the
+        criterion of `is_force_closure`; tests/test_evaluation.py checks it against one set at a time)."""
         out = np.zeros(len(points), dtype=bool)
         p = self.protocol
-        if p.measure != "simox":
-            for i, (P, N) in enumerate(zip(points, normals)):
-                out[i] = self.force_closure_points(P, N)
+        if p.measure != "simox":  # the epsilon measures (hard or soft contacts): one batched exact test
+            full = [i for i, P in enumerate(points) if len(P)]
+            if full:
+                Pp, Np, mask = pad_contacts([points[i] for i in full], [normals[i] for i in full])
+                W, wmask = contact_wrenches_batch(Pp, Np, p.effective_mu, mask, p.cone_edges,
+                                                  self._main.torque_reference, self._main.torque_scale, p.torsion)
+                out[full] = is_force_closure_batch(W, wmask, p.fc_tol)
             return out
         counts = [len(P) for P in points]
         if not sum(counts):

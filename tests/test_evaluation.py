@@ -111,3 +111,30 @@ def test_protocols_with_different_perturbations_cannot_share_closings(setup):
         ScorerSet(["simox", wide], mesh.vertices, mesh.faces)
     with pytest.raises(ValueError, match="repeat"):
         ScorerSet(["simox", "simox"], mesh.vertices, mesh.faces)
+
+
+@pytest.mark.parametrize("protocol", ["classical", "soft"])
+def test_batched_force_closure_many_equals_one_set_at_a_time(setup, protocol):
+    """The epsilon measures' `force_closure_many` (padded sets, `is_force_closure_batch`) against its
+    reference, `force_closure_points` one set at a time: the same decision for every set (same
+    criterion, no tolerance) — on 300 random contact sets of 0 to 5 contacts on the sphere, pinches
+    (2 antipodal-ish contacts, where hard and soft differ) included."""
+    _, _, mesh, _ = setup
+    scorer = GraspScorer(protocol, mesh.vertices, mesh.faces, [0, 0, 0])
+    rng = np.random.default_rng(11)
+    points, normals = [], []
+    for i in range(300):
+        k = int(rng.integers(0, 6))
+        d = rng.normal(size=(k, 3))
+        d /= np.linalg.norm(d, axis=1, keepdims=True)
+        if k == 2 and i % 2:
+            d[1] = -d[0] + 0.05 * rng.normal(size=3)
+            d[1] /= np.linalg.norm(d[1])
+        points.append(RADIUS * d)
+        normals.append(-d)
+    fast = scorer.force_closure_many(points, normals)
+    ref = np.array([scorer.force_closure_points(P, N) for P, N in zip(points, normals)])
+    assert fast.dtype == bool and fast.shape == (300,)
+    assert ref.any() and not ref.all()  # both outcomes occur: the comparison means something
+    bad = np.flatnonzero(fast != ref)
+    assert bad.size == 0, [(int(i), len(points[i])) for i in bad]
