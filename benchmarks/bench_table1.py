@@ -4,8 +4,9 @@ For a few evaluation objects (default: apple, bleach, hammer10 — a single hull
 many-hull hammer) and the task's protocol (default tasks/table1.toml: 300 perturbations):
 
 * per sample, in one process: render (the view, as in training), predict (the shipped DCNN, one image
-  per call), AVPP (depth points → exact polytope intervals), nominal (validity, closing, scoring) and
-  robustness (the displaced copies, each closed and tested for force closure);
+  per call), AVPP (depth points → exact polytope intervals), nominal (validity, closing, scoring under
+  every protocol of the task) and robustness (the displaced copies, closed once and tested for force
+  closure under every protocol);
 * AVPP against its baseline, the paper's loop done literally — step back, re-test every depth point
   against every hand polytope, repeat — on the same predicted grasps (same answers checked);
 * `graspbench.benchmark.evaluate` end to end on 1 and 2 processes (temporary data/results folders),
@@ -51,7 +52,7 @@ def avpp_stepping(T, points, radii, hand, step, max_distance):
 
 def parts(task, objects, samples, method):
     from graspbench.benchmark import EvaluationConfig, ObjectEvaluator
-    from graspbench.evaluation import evaluate_grasp, evaluate_robustness
+    from graspbench.evaluation import evaluate_grasp, evaluate_robustness_all
     from graspbench.execution import ExecutionConfig, HandPolytopes, avpp, depth_points, z_compensate
     from graspbench.hands import load_hand
     from graspbench.transforms import invert
@@ -86,7 +87,8 @@ def parts(task, objects, samples, method):
             t5 = time.perf_counter()
             if not nom.closing.initial_collision and nom.contacts:
                 valid += 1
-                evaluate_robustness(ev.scene, ev.scorer, T_og, cfg.preshape, n=cfg.perturbations, seed=k, nominal=nom)
+                evaluate_robustness_all(ev.scene, ev.scorer, T_og, cfg.preshape, n=cfg.perturbations, seed=k,
+                                        nominal=nom)  # every protocol of the task, as the evaluation does
             t6 = time.perf_counter()
             for key, dt in zip(t, (t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4, t6 - t5)):
                 t[key] += dt
