@@ -10,10 +10,12 @@ Per evaluation object o and sample k (k < `samples_per_object`):
    then AVPP against the depth image (`graspbench.execution`). A method that raises or returns NaN or
    a non-rotation is a failure with its reason; the run goes on;
 3. the grasp at the object's true pose: **valid** iff the open hand does not penetrate the full
-   object model; valid grasps are closed (`close_hand`) and scored — force closure, Simox quality and
-   the classical epsilon of the nominal grasp, and the force-closure rate over `perturbations`
-   displaced copies (`evaluate_robustness`, its own stream spawn_key=(object_key(o), k, ROBUST_STREAM)).
-   Invalid grasps score 0 everywhere.
+   object model; valid grasps are closed (`close_hand`) and scored under every protocol of
+   `[evaluation] protocols` on the same closings (`graspbench.evaluation.ScorerSet`) — force closure
+   and quality of the nominal grasp, and the force-closure rate over `perturbations` displaced copies
+   under both denominators (`evaluate_robustness_all`, one set of closings, its own stream
+   spawn_key=(object_key(o), k, ROBUST_STREAM)). The record's flat scores are the headline protocol's
+   (the first), `record["protocols"]` holds every protocol's. Invalid grasps score 0 everywhere.
 
 Samples are evaluated in chunks (`chunk_size` samples of one object, the unit of work of a process);
 each finished chunk is written atomically under `data_dir()/evaluations/<task>/<method>/`, so an
@@ -682,7 +684,7 @@ def write_samples_csv(path: Path, records: list[dict], protocols: tuple[str, ...
 
 
 def _examples(folder: Path, records: list[dict], task, cfg: EvaluationConfig) -> Path:
-    from graspbench import report
+    from graspbench import example_grasps
 
     cache: dict[str, Any] = {}
 
@@ -696,9 +698,9 @@ def _examples(folder: Path, records: list[dict], task, cfg: EvaluationConfig) ->
         return cache[rec["object"]].render(np.asarray(rec["T_cam_obj"]))
 
     try:
-        return report.draw_examples(records, folder / "examples.png", camera=task.camera(), depth_of=depth_of,
-                                    per_object=cfg.examples,
-                                    scene_image_of=report.scene_image_from_record(task.config["hand"]))
+        return example_grasps.draw_examples(
+            records, folder / "examples.png", camera=task.camera(), depth_of=depth_of, per_object=cfg.examples,
+            scene_image_of=example_grasps.scene_image_from_record(task.config["hand"]))
     finally:
         for r in cache.values():
             r.close()

@@ -11,8 +11,9 @@ import numpy as np
 import pytest
 
 from graspbench import leaderboard
-from graspbench.report import (COLUMNS, PAPER_MEAN, PAPER_TABLE1, RecordFormatError, aggregate, draw_examples,
-                               markdown, pick_examples, read_csv_table, write_table)
+from graspbench.example_grasps import draw_examples, pick_examples
+from graspbench.report import (COLUMNS, PAPER_MEAN, PAPER_TABLE1, RecordFormatError, aggregate, markdown,
+                               read_csv_table, write_table)
 
 
 def _pose(z: float = 0.42, x: float = 0.0) -> list:
@@ -292,7 +293,7 @@ def test_draw_examples_png(tmp_path):
 
 
 def test_scene_picture_of_a_record():
-    from graspbench.report import scene_image_from_record
+    from graspbench.example_grasps import scene_image_from_record
 
     r = rec("apple", 0)
     r["T_cam_gcp"] = _pose(0.42 - 0.12)  # 12 cm in front of the object's origin, approaching it along +z
