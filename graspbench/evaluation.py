@@ -21,6 +21,7 @@ from graspbench.quality.minnorm import hull_distance_decide
 from graspbench.quality import (
     GraspEvaluator,
     ObjectWrenchSpace,
+    PERTURBATION_FIELDS,
     SIMOX_FC_SLACK,
     QualityProtocol,
     check_shared_perturbations,
@@ -187,15 +188,23 @@ class ScorerSet:
         per = {n: s.score_protocol(P, N) for n, s in self.scorers.items()}
         head = self.headline
         fc, q = per[head.protocol.name]
-        measure_of = {n: s.protocol for n, s in self.scorers.items()}
-        eps = next((per[n][1] for n, p in measure_of.items() if p == get_protocol("classical")), None)
-        sim = next((per[n][1] for n, p in measure_of.items() if p == get_protocol("simox")), None)
+        # the flat epsilon / simox_quality: reuse a protocol of the set that scores as the preset does
+        eps = next((per[n][1] for n, s in self.scorers.items() if _scores_as(s.protocol, "classical")), None)
+        sim = next((per[n][1] for n, s in self.scorers.items() if _scores_as(s.protocol, "simox")), None)
         if eps is None:
             eps = float(head._classical.evaluate(P, N).quality)
         if sim is None:
             sim = float(head._simox.evaluate(P, N).quality)
         return {"force_closure": fc, "quality": q, "epsilon": float(eps), "simox_quality": float(sim),
                 "protocols": {n: {"force_closure": f, "quality": v} for n, (f, v) in per.items()}}
+
+
+def _scores_as(protocol: QualityProtocol, preset: str) -> bool:
+    """Whether `protocol` gives the nominal scores of preset `preset` (equal but for its name and its
+    pose-uncertainty settings, which only robustness reads)."""
+    ignore = {"name", *PERTURBATION_FIELDS}
+    a, b = protocol.to_dict(), get_protocol(preset).to_dict()
+    return all(a[k] == b[k] for k in a if k not in ignore)
 
 
 def simox_force_closure(W: np.ndarray, slack: float = SIMOX_FC_SLACK) -> bool:

@@ -138,3 +138,22 @@ def test_batched_force_closure_many_equals_one_set_at_a_time(setup, protocol):
     assert ref.any() and not ref.all()  # both outcomes occur: the comparison means something
     bad = np.flatnonzero(fast != ref)
     assert bad.size == 0, [(int(i), len(points[i])) for i in bad]
+
+
+def test_the_flat_epsilon_reuses_the_set_s_classical_score(setup, monkeypatch):
+    """With protocols whose perturbation count is the task's (not the preset's 300), the flat epsilon
+    and Simox quality are still taken from the set's classical and simox scores, not computed again."""
+    from graspbench.evaluation import ScorerSet
+    from graspbench.quality import get_protocol
+
+    hand, scene, mesh, T_gcp = setup
+    group = ScorerSet([get_protocol(n, n_perturbations=50) for n in ("simox", "classical", "soft")],
+                      mesh.vertices, mesh.faces, [0, 0, 0])
+    calls = []
+    for attr in ("_classical", "_simox"):
+        ev = getattr(group.headline, attr)
+        monkeypatch.setattr(ev, "evaluate", lambda *a, _f=ev.evaluate, **k: calls.append(1) or _f(*a, **k))
+    e = evaluate_grasp(scene, group, T_gcp)
+    assert e.epsilon == e.scores["classical"]["quality"] and e.simox_quality == e.scores["simox"]["quality"]
+    assert e.epsilon > 0
+    assert calls == [1]  # the headline (simox) is its own _simox: one evaluate, no second classical one
