@@ -123,7 +123,8 @@ class GraspScorer:
         `normals[i]`: `(k_i, 3)` m / unit inward, object frame. Simox measure: the wrenches of all sets
         are built in one vectorised call (row by row the same numbers as one set at a time), then each
         set is decided. Epsilon measures: the sets padded and decided by `is_force_closure_batch` (the
-        criterion of `is_force_closure`; tests/test_evaluation.py checks it against one set at a time)."""
+        criterion of `is_force_closure`, which it can only contradict within 1e-9 σ₁ of the hull
+        boundary: tests/test_quality.py; tests/test_evaluation.py checks it against one set at a time)."""
         out = np.zeros(len(points), dtype=bool)
         p = self.protocol
         if p.measure != "simox":  # the epsilon measures (hard or soft contacts): one batched exact test

@@ -116,9 +116,10 @@ def test_protocols_with_different_perturbations_cannot_share_closings(setup):
 @pytest.mark.parametrize("protocol", ["classical", "soft"])
 def test_batched_force_closure_many_equals_one_set_at_a_time(setup, protocol):
     """The epsilon measures' `force_closure_many` (padded sets, `is_force_closure_batch`) against its
-    reference, `force_closure_points` one set at a time: the same decision for every set (same
-    criterion, no tolerance) — on 300 random contact sets of 0 to 5 contacts on the sphere, pinches
-    (2 antipodal-ish contacts, where hard and soft differ) included."""
+    reference, `force_closure_points` one set at a time: the same decision for every set — on 300
+    random contact sets of 0 to 5 contacts on the sphere, pinches (2 antipodal-ish contacts, where hard
+    and soft differ) included. (The two tests share one criterion; tests/test_quality.py shows they can
+    differ only for sets within 1e-9 σ₁ of the hull boundary, where no random set here lies.)"""
     _, _, mesh, _ = setup
     scorer = GraspScorer(protocol, mesh.vertices, mesh.faces, [0, 0, 0])
     rng = np.random.default_rng(11)
