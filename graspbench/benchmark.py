@@ -29,7 +29,7 @@ import os
 import platform
 import subprocess
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Callable
 
@@ -55,7 +55,9 @@ class EvaluationConfig:
 
     samples_per_object: executed grasps per object (the paper: 256); perturbations: displaced copies
     per valid grasp (300); seed: root of the view and perturbation streams; chunk_size: samples per
-    unit of work; protocol: quality protocol (graspbench.quality: "simox" is the paper's); preshape:
+    unit of work; protocol: quality protocol (graspbench.quality: "simox" is the paper's; the default
+    "hand" is the hand's own `protocol` in hand.toml — "simox" unless the hand says otherwise, "soft"
+    for two-pad grippers; `for_task` resolves it, and results record the concrete name); preshape:
     the hand preshape grasps are executed with (None = open hand, as the planner's grasps);
     checkpoint: the DCNN `dcnn` means (see graspbench.methods.registry); bootstrap: resamples of the
     95% confidence intervals; examples: pictures per object in examples.png."""
@@ -64,7 +66,7 @@ class EvaluationConfig:
     perturbations: int = 300
     seed: int = 0
     chunk_size: int = 16
-    protocol: str = "simox"
+    protocol: str = "hand"
     preshape: str | None = None
     checkpoint: str | None = None
     bootstrap: int = 1000
@@ -83,6 +85,16 @@ class EvaluationConfig:
                 raise EvaluationError(f"{where}: {key} must be a positive integer, got {getattr(cfg, key)!r}")
         if not (isinstance(cfg.perturbations, int) and cfg.perturbations >= 0):
             raise EvaluationError(f"{where}: perturbations must be an integer >= 0, got {cfg.perturbations!r}")
+        return cfg
+
+    @classmethod
+    def for_task(cls, task) -> EvaluationConfig:
+        """The task's [evaluation] section, with protocol "hand" replaced by its hand's protocol."""
+        cfg = cls.from_section(task.config.get("evaluation"), f"{task.path}: [evaluation]")
+        if cfg.protocol == "hand":
+            from graspbench.hands.registry import require_hand
+
+            cfg = replace(cfg, protocol=require_hand(task.config["hand"]).protocol)
         return cfg
 
     def to_dict(self) -> dict[str, Any]:
@@ -251,7 +263,7 @@ class _Context:
                              job["task_config"])
         else:
             self.task = load_task(job["task_path"])
-        self.cfg = EvaluationConfig.from_section(self.task.config.get("evaluation"))
+        self.cfg = EvaluationConfig.for_task(self.task)
         self.exec_cfg = ExecutionConfig.from_section(self.task.config.get("execution"),
                                                      self.task.config["dataset"]["distance"])
         self.method = job.get("method_object") or load_method(job["method"], self.task)
@@ -378,12 +390,14 @@ def method_fingerprint(method) -> str:
 
 
 def evaluation_key(task, method_spec: str, fingerprint: str) -> str:
-    """What a chunk's records depend on: the task sections the protocol reads, the method, its
-    fingerprint. Chunks written under another key are recomputed."""
+    """What a chunk's records depend on: the task sections the protocol reads, the hand's content hash
+    (manifest, model, meshes: `graspbench.hands.registry.hand_hash`), the method, its fingerprint.
+    Chunks written under another key are recomputed."""
+    from graspbench.hands.registry import hand_hash_of
     from graspbench.tasks import canonical_json
 
     c = task.config
-    part = {"hand": c["hand"], "eval": c["objects"]["eval"], "camera": c["camera"], "dataset": c["dataset"],
+    part = {"hand": c["hand"], "hand_hash": hand_hash_of(c["hand"]), "eval": c["objects"]["eval"], "camera": c["camera"], "dataset": c["dataset"],
             "planner": c["planner"], "evaluation": {k: v for k, v in (c.get("evaluation") or {}).items()
                                                     if k not in ("bootstrap", "examples", "chunk_size")},
             "execution": c.get("execution") or {}, "method": method_spec, "fingerprint": fingerprint,
@@ -453,7 +467,7 @@ def evaluate(task, method_spec: str = "dcnn", *, workers: int | None = None, met
     from graspbench.workunits import make_backend
 
     t0 = time.perf_counter()
-    cfg = EvaluationConfig.from_section(task.config.get("evaluation"), f"{task.path}: [evaluation]")
+    cfg = EvaluationConfig.for_task(task)
     slug = method_slug(method_spec)
     method = method or load_method(method_spec, task)
     fp = method_fingerprint(method)
@@ -478,6 +492,8 @@ def evaluate(task, method_spec: str = "dcnn", *, workers: int | None = None, met
 
 def _evaluate_locked(task, method_spec, method, cfg, key, fp, folder, work, workers, progress, max_chunks, command,
                      write_results, t0, be=None) -> EvalResult:
+    from graspbench.hands.registry import hand_hash_of
+
     objects = list(task.config["objects"]["eval"])
     plan = [(o, s, min(s + cfg.chunk_size, cfg.samples_per_object))
             for o in objects for s in range(0, cfg.samples_per_object, cfg.chunk_size)]
@@ -545,11 +561,12 @@ def _evaluate_locked(task, method_spec, method, cfg, key, fp, folder, work, work
     compute = sum(c.get("seconds", 0.0) for c in chunks.values())
     meta = {
         "task": task.name, "task_file": _rel(task.path), "task_hash": task.hash, "method": method_spec,
+        "hand": task.config["hand"], "hand_hash": hand_hash_of(task.config["hand"]),
         "method_description": _portable(method.describe()), "method_fingerprint": fp, "evaluation_key": key,
         "samples_per_object": cfg.samples_per_object, "perturbations": cfg.perturbations, "seed": cfg.seed,
         "protocol": cfg.protocol, "execution": task.config.get("execution") or {},
         "commit": git_commit(), "versions": versions(),
-        "command": command or f"python -m graspbench run --task {task.name} --method {method_spec}",
+        "command": command or run_command(task, method_spec),
         "seconds": round(compute, 1), "wall_seconds_this_run": round(time.perf_counter() - t0, 1),
         "workers": workers, "backend": be.name if be is not None else "local",
         "machine": {"cpus": os.cpu_count(), "platform": platform.platform()},
@@ -557,6 +574,12 @@ def _evaluate_locked(task, method_spec, method, cfg, key, fp, folder, work, work
     }
     files = write_results_folder(folder, records, objects, cfg, meta, task)
     return EvalResult(folder, files.pop("_table"), files, state["new"], kept, time.perf_counter() - t0, meta)
+
+
+def run_command(task, method_spec: str) -> str:
+    """The `python -m graspbench run` command line that reproduces a run of `method_spec` on `task`."""
+    base, _, hand = task.name.partition("@")
+    return f"python -m graspbench run --task {base}" + (f" --hand {hand}" if hand else "") + f" --method {method_spec}"
 
 
 def _portable(desc: dict[str, Any]) -> dict[str, Any]:

@@ -3,6 +3,10 @@
 The stages are hand check → object preparation → planning → dataset → training → evaluation. A DCNN
 with a checkpoint (the task's [evaluation] checkpoint, one trained here, or the shipped one) needs no
 planning, dataset or training; the oracle needs the evaluation objects' grasp databases.
+
+Before any stage: the task's hand is loaded (a broken hand folder stops the run here with its error;
+other hands' folders are never read) and the method is checked (a `dcnn` with no model for the
+task's hand stops here, saying which model is missing and how to train one).
 """
 
 from __future__ import annotations
@@ -15,24 +19,24 @@ def _log(msg: str) -> None:
     print(msg, file=sys.stderr, flush=True)
 
 
-def stage_hands() -> str:
-    """Load every hand and close ARMAR-III around a 70 mm ball: the closing machinery works here."""
+def stage_hands(task) -> str:
+    """Load the task's hand (only it: a broken folder of another hand cannot stop this run) and close
+    it around a 70 mm ball: the closing machinery works here."""
     import numpy as np
 
-    from graspbench.hands import list_hands, load_hand
+    from graspbench.hands.registry import hand_hash, require_hand
     from graspbench.sim import HandScene, close_hand, primitive_object
     from graspbench.transforms import make_pose
 
-    names = list_hands()
     lines = []
-    for name in names:
-        hand = load_hand(name)
+    for name in [task.config["hand"]]:
+        hand = require_hand(name)
         centre = hand.power_grasp_center or tuple(hand.site_pose_in_base(hand.gcp_site)[:3, 3])
         scene = HandScene(hand, primitive_object("sphere", [0.035], name="ball"))
         scene.set_base_pose(make_pose(t=-np.asarray(centre)))
         r = close_hand(scene)
-        lines.append(f"{name}: {len(hand.joints)} joints, 70 mm ball -> {len(r.contacts)} contacts "
-                     f"({', '.join(sorted(r.touching_actors))})")
+        lines.append(f"{name} (hash {hand_hash(hand)}): {len(hand.joints)} joints, 70 mm ball -> "
+                     f"{len(r.contacts)} contacts ({', '.join(sorted(r.touching_actors))})")
     return "; ".join(lines)
 
 
@@ -110,16 +114,19 @@ def stage_train(task) -> str:
     resuming an interrupted training."""
     import argparse
 
-    from graspbench.methods.registry import MethodError, dcnn_checkpoint
+    from graspbench.methods.registry import DcnnUnavailable, MethodError, dcnn_checkpoint
 
     try:
         name = dcnn_checkpoint(task)
         return f"using the DCNN checkpoint {name!r} (train your own: python -m graspbench train --task {task.name})"
+    except DcnnUnavailable:
+        raise
     except MethodError:
         pass
     from graspbench.cli.train import _train
 
-    _train(argparse.Namespace(task=str(task.path), config=None, steps=None, bf16=False, set=[], workdir=None,
+    spec = str(task.path) if "@" not in task.name else f"{task.path}@{task.config['hand']}"
+    _train(argparse.Namespace(task=spec, config=None, steps=None, bf16=False, set=[], workdir=None,
                               resume=True, synthetic=None))
     return f"trained {dcnn_checkpoint(task)!r}"
 
@@ -148,7 +155,7 @@ def stage_evaluate(task, method: str, workers: int | None, command: str | None, 
 def needed_stages(task, method: str) -> list[str]:
     """The stages a run of `method` needs: a method with a checkpoint skips plan/dataset/train's
     training; the oracle needs the evaluation objects' grasp databases."""
-    from graspbench.methods.registry import MethodError, dcnn_checkpoint
+    from graspbench.methods.registry import DcnnUnavailable, MethodError, dcnn_checkpoint
 
     stages = ["hands", "objects"]
     if method == "oracle":
@@ -157,20 +164,27 @@ def needed_stages(task, method: str) -> list[str]:
         try:
             dcnn_checkpoint(task)
             stages.append("train")
+        except DcnnUnavailable:
+            raise
         except MethodError:
             stages += ["plan", "dataset", "train"]
     return stages + ["evaluate"]
 
 
 def run_available_stages(task: str = "table1", method: str = "dcnn", workers: int | None = None,
-                         command: str | None = None, backend=None, address: str | None = None) -> int:
+                         command: str | None = None, backend=None, address: str | None = None,
+                         hand: str | None = None) -> int:
     """`python -m graspbench run`: every stage the task and method need, in order, each resuming.
+    `hand`: run the task with another hand (`Task.with_hand`; results under results/<task>@<hand>/).
     `backend`/`address`: where the plan, dataset and evaluation units run (graspbench.workunits)."""
+    from graspbench.hands.registry import require_hand
     from graspbench.tasks import load_task
     from graspbench.workunits import make_backend
 
     t0 = time.perf_counter()
-    spec = load_task(task)
+    spec = load_task(task, hand)
+    require_hand(spec.config["hand"])  # a broken hand folder: its error, before anything runs
+    needed_stages(spec, method)  # a dcnn with no model for this hand: its message, before anything runs
     be = make_backend(backend, workers, address)
     if be.name != "local":
         be.start()  # Ray: connect (or start a local cluster) once, before any stage writes
@@ -186,7 +200,7 @@ def _run_stages(spec, method: str, workers: int | None, command: str | None, be,
     training = "dataset" in stages
     objects = list(dict.fromkeys(list(spec.config["objects"]["eval"])
                                  + (list(spec.config["objects"]["train"]) if training else [])))
-    runners = {"hands": stage_hands, "objects": lambda: stage_objects(workers, objects),
+    runners = {"hands": lambda: stage_hands(spec), "objects": lambda: stage_objects(workers, objects),
                "plan": lambda: stage_plan(spec, workers, objects, remote),
                "dataset": lambda: stage_dataset(spec, workers, remote),
                "train": lambda: stage_train(spec),

@@ -18,8 +18,10 @@ One attempt (`GraspPlanner.attempt`), all in the object frame (the object sits a
    kept and its palm contacts added (Simox's `moveEEFAway(approachDir = n, 5 mm, 10)`, "retreating hand
    (small object)"; see docs/planner.md for why "away" and not "closer");
 6. accept if force closure holds (`GraspScorer.force_closure`, the fast exact test) and the quality
-   (computed only then: the 6-D hull is the expensive part) is ≥ `min_quality` (protocol "simox",
-   0.01, as in Simox's demo).
+   (computed only then: the 6-D hull is the expensive part) is ≥ `min_quality` (0.01, as in Simox's
+   demo) under the acceptance protocol: `protocol = "hand"` (the presets) means the hand's own
+   `protocol` entry in hand.toml — "simox" (the paper's) unless the hand says otherwise; two-pad
+   grippers say "soft" (soft-finger contacts: a point contact per pad is never force closure).
 
 Randomness: attempt k of object `name` with seed s draws from
 `default_rng(SeedSequence(s, spawn_key=(object_key(name), k)))` — the k-th grandchild of
@@ -87,7 +89,9 @@ class PlannerConfig:
       low_contact_retries, low_contact_step, low_contact_direction: the low-contact moves: count,
         step (m), "away" (+n, Simox's moveEEFAway) or "closer" (−n).
       min_contacts: fewer contacts than this reject the attempt (2).
-      require_force_closure, protocol, min_quality: acceptance (quality under `protocol`).
+      require_force_closure, protocol, min_quality: acceptance (quality under `protocol`; "hand" =
+        the hand's `protocol` in hand.toml, resolved by `resolve_config` before planning, so a
+        database records the concrete protocol name).
     Budget (how long to search; never changes which grasps are found, only how many):
       grasps: accepted grasps wanted per object.
       max_attempts: attempt indices per object, over all runs (the database resumes below it).
@@ -113,7 +117,7 @@ class PlannerConfig:
     low_contact_direction: str = "away"
     min_contacts: int = 2
     require_force_closure: bool = True
-    protocol: str = "simox"
+    protocol: str = "hand"
     min_quality: float = 0.01
     grasps: int = 250
     max_attempts: int = 10000
@@ -141,6 +145,11 @@ class PlannerConfig:
         for key in ("palm_contact_distance", "low_contact_retries", "min_contacts", "min_quality", "give_up_after"):
             if getattr(self, key) < 0:
                 raise PlannerError(f"planner config: {key} must be ≥ 0, got {getattr(self, key)!r}")
+        from graspbench.quality import protocol_names
+
+        if self.protocol != "hand" and self.protocol not in protocol_names():
+            raise PlannerError(f"planner config: protocol={self.protocol!r} is not one of hand (the hand's own), "
+                               f"{', '.join(protocol_names())}")
 
     def to_dict(self) -> dict[str, Any]:
         return {f.name: getattr(self, f.name) for f in fields(self)}
@@ -173,6 +182,12 @@ PRESETS: dict[str, PlannerConfig] = {
 }
 
 
+def resolve_config(config: PlannerConfig, hand) -> PlannerConfig:
+    """`config` with `protocol = "hand"` replaced by the hand's acceptance protocol (`hand.protocol`,
+    from hand.toml; "simox" by default)."""
+    return replace(config, protocol=hand.protocol) if config.protocol == "hand" else config
+
+
 def get_config(preset: str = "default", **overrides) -> PlannerConfig:
     """A preset (`PRESETS`) with fields overridden (None values are ignored)."""
     if preset not in PRESETS:
@@ -201,10 +216,11 @@ def mesh_hash(asset) -> str:
 
 
 def hand_hash(hand) -> str:
-    """SHA-256 (hex, 16 digits) of a hand's MJCF text and manifest."""
-    h = hashlib.sha256(hand.mjcf_xml().encode())
-    h.update(Path(hand.manifest).read_bytes())
-    return h.hexdigest()[:16]
+    """The hand's content hash (`graspbench.hands.registry.hand_hash`: manifest, model text and every
+    file the model reads), 16 hex digits."""
+    from graspbench.hands.registry import hand_hash as content_hash
+
+    return content_hash(hand)
 
 
 def scorer_for(asset, protocol: str = "simox"):
@@ -252,7 +268,7 @@ class GraspPlanner:
 
         t0 = time.perf_counter()
         self.hand, self.asset = hand, asset
-        self.config = config or PlannerConfig()
+        self.config = resolve_config(config or PlannerConfig(), hand)
         c = self.config
         if c.preshape is not None:
             hand.preshape_vector(c.preshape)  # raises SpecError for an unknown preshape
@@ -529,8 +545,9 @@ class PlanProgress:
 class _ObjectState:
     """The scheduler's view of one object."""
 
-    def __init__(self, name: str, hand: str, config: PlannerConfig, seed: int, force: bool):
+    def __init__(self, name: str, hand: str, config: PlannerConfig, seed: int, force: bool, hand_hash: str | None = None):
         self.name, self.hand, self.config, self.seed = name, hand, config, seed
+        self.hand_hash = hand_hash
         self.path = db_path(hand, name)
         self.grasps: list[dict[str, Any]] = []
         self.attempts_done = 0
@@ -573,6 +590,12 @@ class _ObjectState:
                 raise
             self.replaced_note = " (replaced an unreadable database, --force)"
             return
+        stored_hash = db.meta.get("hand_hash")
+        if self.hand_hash and stored_hash != self.hand_hash:
+            # the hand changed (manifest, model or a mesh): its grasps are not this hand's; plan again
+            self.replaced_note = (f" (replaced: it was planned with another model of hand {self.hand!r}, hand hash "
+                                  f"{stored_hash} there, {self.hand_hash} now)")
+            return
         problem = self._incompatible(db)
         if problem:
             if not force:
@@ -580,7 +603,10 @@ class _ObjectState:
                                          f"(its grasps are lost), or delete it")
             self.replaced_note = f" (replaced: {problem}, --force)"
             return
-        self.existing = db  # compatible: resume it (with or without --force)
+        if force:  # --force always plans again from attempt 0
+            self.replaced_note = " (replaced, --force)"
+            return
+        self.existing = db  # compatible and the same hand: resume it
         self.grasps = db.grasp_dicts()
         self.attempts_done = self.next_submit = int(db.meta.get("attempts_done", 0))
         self.outcomes = Counter(db.meta.get("outcomes", {}))
@@ -743,10 +769,13 @@ def plan_objects(
 ) -> list[ObjectPlanResult]:
     """Plan `config.grasps` grasps for each object and write `data_dir()/grasps/<hand>/<object>.npz`.
 
-    Resumes each database from its next attempt index (same seed, planner behaviour, mesh and hand
-    required). A database that is unreadable (truncated, corrupt, another format) or was planned
-    differently raises GraspDatabaseError naming it before any work starts; `force` replaces such
-    databases instead (compatible ones still resume; delete a file to plan it again from scratch). Results are identical for any `workers`
+    Resumes each database from its next attempt index only under the same hand content hash
+    (`graspbench.hands.registry.hand_hash`: manifest, model, meshes), seed, planner behaviour and mesh.
+    A database of another hand hash is planned again from attempt 0 (it was not this hand's; the
+    message says "replaced"). A database that is unreadable (truncated, corrupt, another format) or
+    was planned with another seed or config raises GraspDatabaseError naming it before any work
+    starts; `force` plans every object again from attempt 0, replacing its database. The hand is
+    loaded first: a broken hand folder raises its SpecError before anything. Results are identical for any `workers`
     (default: all cores) and either `backend` ("local", the default; "ray"; or a
     `graspbench.workunits.Backend`): a unit is one batch of attempts of one object, and only this
     process writes databases. `progress` is called in this process after every batch and object.
@@ -769,14 +798,18 @@ def plan_objects(
     if be.name != "local":
         be.start()  # an unreachable cluster fails here, before any database is touched
         workers = be.workers
-    hand_spec = load_hand(hand)
+    from graspbench.hands.registry import require_hand
+
+    hand_spec = require_hand(hand)  # a broken hand folder fails here, with its error, before any work
+    config = resolve_config(config, hand_spec)
     if config.preshape is not None:
         hand_spec.preshape_vector(config.preshape)
+    current_hash = hand_hash(hand_spec)
     link_names, joint_names = list(hand_spec.links), list(hand_spec.joint_names)
     t_start = time.perf_counter()
     try:
         with folder_lock(grasps_dir(hand)):
-            states = [_ObjectState(o, hand, config, int(seed), force) for o in objects]
+            states = [_ObjectState(o, hand, config, int(seed), force, current_hash) for o in objects]
             return _schedule(states, hand, config, int(seed), workers, progress, link_names, joint_names, t_start, be)
     except LockedError as exc:
         raise GraspDatabaseError(str(exc)) from exc

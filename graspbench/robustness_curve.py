@@ -241,7 +241,7 @@ def compute_curve(task, method_spec: str, source: GraspSource, cfg: CurveConfig,
     from graspbench.planner import scorer_for
     from graspbench.sim.scene import HandScene
 
-    ecfg = EvaluationConfig.from_section(task.config.get("evaluation"))
+    ecfg = EvaluationConfig.for_task(task)
     hand = load_hand(task.config["hand"])
     scales = [float(s) for s in cfg.scales]
     per_grasp = []

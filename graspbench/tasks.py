@@ -1,6 +1,7 @@
 """Tasks: `tasks/<name>.toml` holds the whole configuration of a run; this module loads and validates it.
 
     task = load_task("table1")          # a name under tasks_dir(), or a path to a .toml file
+    task = load_task("table1@parallel_gripper")  # the same task with another hand (`--hand` on the CLI)
     task.config                         # the parsed configuration, defaults filled in, objects resolved
     task.hash                           # sha256 of its canonical JSON (what results carry)
     task.stage_hash("dataset")          # sha256 of only the sections the dataset stage reads
@@ -54,6 +55,12 @@ Schema (every key optional unless marked; SI units — m, rad — except keys wh
 Open sections — tables this module passes through unchecked, validated by the stage that reads them:
 `OPEN_SECTIONS` = model, evaluation, execution. Any other unknown section or key is an error naming
 the file.
+
+Another hand: `load_task("NAME@HAND")` (or `task.with_hand(HAND)`, what `--hand HAND` does) is task
+NAME with `hand = HAND`; its name is "NAME@HAND" — unless HAND is the file's own hand, then it is
+plain NAME — and that name keys every output (results/NAME@HAND/<method>/, data/evaluations/...,
+datasets, trained models), so runs of different hands never overwrite each other. The stages that
+read the hand (planner, dataset) are keyed by the hand's content hash too (`stage_config`).
 """
 
 from __future__ import annotations
@@ -325,7 +332,8 @@ class Task:
         return task_hash(self.config)
 
     def stage_config(self, stage: str) -> dict[str, Any]:
-        """The part of `config` that stage `stage` ("planner", "dataset") depends on."""
+        """The part of `config` that stage `stage` ("planner", "dataset") depends on, with the content
+        hash of the task's hand (`graspbench.hands.registry.hand_hash`) as `hand_hash`."""
         if stage not in _STAGE_KEYS:
             raise TaskError(f"unknown stage {stage!r}; known: {', '.join(_STAGE_KEYS)}")
         out: dict[str, Any] = {}
@@ -335,6 +343,10 @@ class Task:
                 out.setdefault(a, {})[b] = self.config[a][b]
             else:
                 out[key] = self.config[key]
+        if "hand" in out:
+            from graspbench.hands.registry import hand_hash_of
+
+            out["hand_hash"] = hand_hash_of(self.config["hand"])
         return out
 
     def stage_hash(self, stage: str) -> str:
@@ -348,6 +360,24 @@ class Task:
 
         c = self.config["camera"]
         return PinholeCamera(c["width"], c["height"], math.radians(c["fovy_deg"]), c["near"], c["far"])
+
+    @property
+    def base_name(self) -> str:
+        """The task file's name (`name` without an "@HAND" suffix)."""
+        return self.name.split("@", 1)[0]
+
+    def with_hand(self, hand: str | None) -> Task:
+        """This task with `hand = hand` (None: unchanged), validated; named "BASE@HAND" unless `hand` is
+        the task file's own hand (then plain BASE, so the file's own results keep their paths)."""
+        if hand is None or hand == self.config["hand"]:
+            return self
+        raw = json.loads(json.dumps(self.config))
+        raw["hand"] = hand
+        raw["name"] = self.path.stem
+        config = parse_config(raw, self.path)
+        own = _file_hand(self.path)
+        name = self.base_name if hand == own else f"{self.base_name}@{hand}"
+        return Task(name, self.path, config)
 
     def with_overrides(self, **sections: dict[str, Any]) -> Task:
         """A copy with keys of sections replaced, e.g. `with_overrides(dataset={"samples_per_object": 10})`
@@ -409,8 +439,28 @@ def task_path(name_or_path: str | Path) -> Path:
     return paths.tasks_dir() / f"{name_or_path}.toml"
 
 
-def load_task(name_or_path: str | Path) -> Task:
-    """Load and validate a task by name (`tasks_dir()/<name>.toml`) or path. Raises TaskError."""
+def load_task(name_or_path: str | Path, hand: str | None = None) -> Task:
+    """Load and validate a task by name (`tasks_dir()/<name>.toml`) or path; "NAME@HAND" (or `hand`)
+    gives the task with another hand (`Task.with_hand`). Raises TaskError."""
+    text = str(name_or_path)
+    if "@" in text and not Path(text).is_file():
+        text, _, at_hand = text.rpartition("@")
+        if hand is not None and hand != at_hand:
+            raise TaskError(f"task {name_or_path!r} names hand {at_hand!r}, and --hand {hand!r} another")
+        hand = at_hand
+        name_or_path = text
+    return _load_task_file(name_or_path).with_hand(hand)
+
+
+def _file_hand(path: Path) -> str:
+    try:
+        raw = tomllib.loads(Path(path).read_text())
+    except (OSError, tomllib.TOMLDecodeError, UnicodeDecodeError):
+        return "armar3_right"
+    return raw.get("hand", "armar3_right")
+
+
+def _load_task_file(name_or_path: str | Path) -> Task:
     path = task_path(name_or_path)
     if not path.is_file():
         known = list_tasks()

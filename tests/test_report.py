@@ -168,7 +168,7 @@ def test_cli_leaderboard(tmp_path, capsys):
     _write_result(tmp_path, "table1", "oracle", 0.9)
     assert main(["leaderboard", "--results", str(tmp_path)]) == 0
     out = capsys.readouterr().out
-    assert "| table1 | oracle |" in out and "paper (Schmidt et al. 2018)" in out
+    assert "| table1 | armar3_right | oracle |" in out and "paper (Schmidt et al. 2018)" in out
 
 
 def test_pick_examples_prefers_valid_with_avpp():

@@ -21,6 +21,9 @@ def register(sub: argparse._SubParsersAction) -> None:
 
     q = dsub.add_parser("build", help="render the samples of a task (resumable; last stdout line: the dataset folder)")
     q.add_argument("--task", required=True, metavar="NAME", help="task name (tasks/NAME.toml) or a .toml path")
+    q.add_argument("--hand", default=None, metavar="HAND",
+                   help="build the task's dataset for this hand (a folder under assets/hands/) instead of the "
+                        "task's own: its grasp databases label the views; its own folder under data/datasets/")
     q.add_argument("--samples-per-object", type=int, default=None, metavar="N",
                    help="override [dataset] samples_per_object (a different configuration: its own folder)")
     q.add_argument("--workers", type=int, default=None, metavar="N", help="processes (default: one per core)")
@@ -94,7 +97,7 @@ def _build(args: argparse.Namespace) -> int:
     from graspbench.dataset import build_dataset
     from graspbench.tasks import load_task
 
-    task = load_task(args.task)
+    task = load_task(args.task, args.hand)
     if args.samples_per_object is not None:
         task = task.with_overrides(dataset={"samples_per_object": args.samples_per_object})
     from graspbench.workunits import from_args

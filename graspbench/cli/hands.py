@@ -8,7 +8,7 @@ import argparse
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("hands", help="hand models: list, show, build")
     hs = p.add_subparsers(dest="hands_command", metavar="SUBCOMMAND")
-    ls = hs.add_parser("list", help="table of the hands in assets/hands/")
+    ls = hs.add_parser("list", help="table of the hands in assets/hands/ (a broken folder: its error; exit 1)")
     ls.set_defaults(func=_list)
     sh = hs.add_parser("show", help="picture of a hand open, and closed around a 70 mm ball")
     sh.add_argument("name")
@@ -21,19 +21,33 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _list(args) -> int:
-    from graspbench.hands import list_hands, load_hand
+    """One row per hand folder; a broken folder is a row with its error (exit status 1), never a crash."""
+    from graspbench.hands.registry import hand_hash, scan_hands
 
-    rows = [("name", "source", "joints", "actors", "preshapes")]
-    for name in list_hands():
-        h = load_hand(name)
+    rows = [("name", "source", "joints", "actors", "preshapes", "protocol", "hash")]
+    broken = []
+    for e in scan_hands():
+        if not e.ok:
+            rows.append((e.name, "BROKEN", "-", "-", "-", "-", "-"))
+            broken.append(e)
+            continue
+        h = e.spec
+        try:
+            digest = hand_hash(h)
+        except Exception as exc:  # noqa: BLE001 - a file the model uses vanished since it loaded
+            rows.append((e.name, "BROKEN", "-", "-", "-", "-", "-"))
+            broken.append(type(e)(e.name, e.folder, None, str(exc)))
+            continue
         rows.append((h.name, h.source_file.name, str(len(h.joints)), str(len(h.actors)),
-                     ", ".join(sorted(h.preshapes)) or "-"))
+                     ", ".join(sorted(h.preshapes)) or "-", h.protocol, digest))
     widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
     for k, r in enumerate(rows):
-        print("  ".join(c.ljust(w) for c, w in zip(r, widths)))
+        print("  ".join(c.ljust(w) for c, w in zip(r, widths)).rstrip())
         if k == 0:
             print("  ".join("-" * w for w in widths))
-    return 0
+    for e in broken:
+        print(f"\n{e.name}: {e.error}")
+    return 1 if broken else 0
 
 
 def _show(args) -> int:

@@ -17,7 +17,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                                    "for any --workers.")
     p.add_argument("--objects", nargs="+", metavar="NAME", help="objects to plan (default: every object of --set)")
     p.add_argument("--set", choices=["eval", "train", "all"], default="all", help="object set (default: all)")
-    p.add_argument("--hand", default="armar3_right")
+    p.add_argument("--hand", default="armar3_right", metavar="HAND",
+                   help="hand folder under assets/hands/ (default armar3_right; see `hands list`); databases go "
+                        "to data/grasps/<hand>/ and resume only under the same hand content hash (hand.toml, "
+                        "model, meshes): after an edit the hand is planned again")
     p.add_argument("--grasps", type=int, default=None, metavar="N", help="accepted grasps per object (default 250)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--workers", type=int, default=None, help="processes (default: one per core)")
@@ -31,7 +34,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--give-up-after", type=int, default=None, metavar="A",
                    help="stop an object with no grasp after A attempts (default 1000; 0 = never)")
     p.add_argument("--force", action="store_true",
-                   help="replace databases that are unreadable or were planned with another seed/config")
+                   help="plan every object again from attempt 0, replacing its database (also one that is "
+                        "unreadable or was planned with another seed/config)")
     from graspbench.workunits import add_arguments
 
     add_arguments(p)

@@ -3,11 +3,13 @@
     python -m graspbench run                                  # table1 (the paper's protocol), the shipped DCNN
     python -m graspbench run --task table1-quick              # the same code path reduced: a smoke run
     python -m graspbench run --task table1 --method oracle    # another method
+    python -m graspbench run --task table1-quick --hand parallel_gripper --method oracle   # another hand
     python -m graspbench run --method mypkg.mymodule:MyMethod # your own GraspMethod
     python -m graspbench run --backend ray --address auto     # on a Ray cluster (docs/scaleout.md)
 
 Results: results/<task>/<method>/table1.md (.csv, .json), samples.csv, examples.png, provenance.json,
-and a row in results/leaderboard.md. Interrupt it any time: the next run resumes.
+and a row in results/leaderboard.md; with `--hand H` (another hand than the task file's) under
+results/<task>@H/<method>/. Interrupt it any time: the next run resumes.
 """
 
 from __future__ import annotations
@@ -22,6 +24,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "table1-quick is the reduced smoke task)")
     p.add_argument("--method", default="dcnn",
                    help="dcnn, dcnn:CHECKPOINT, oracle, centroid, random, or package.module:Class (default: dcnn)")
+    p.add_argument("--hand", default=None, metavar="HAND",
+                   help="run the task with this hand (a folder under assets/hands/, see `hands list`) instead of "
+                        "the task's own; results go to results/<task>@<hand>/<method>/ (default: the task's hand)")
     p.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
     from graspbench.workunits import add_arguments
 
@@ -34,4 +39,4 @@ def _run(args: argparse.Namespace) -> int:
 
     # provenance records the explicit command (task and method spelled out; workers do not change results)
     return run_available_stages(task=args.task, method=args.method, workers=args.workers, backend=args.backend,
-                                address=args.address)
+                                address=args.address, hand=args.hand)

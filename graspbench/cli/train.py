@@ -25,6 +25,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                                    "Last stdout line: the workdir.")
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--task", metavar="NAME", help="task name (tasks/NAME.toml) or a .toml path")
+    p.add_argument("--hand", default=None, metavar="HAND",
+                   help="with --task: train for this hand (its dataset, `dataset build --task T --hand HAND`); "
+                        "the model goes to data/models/<task>@<hand>-<config>/")
     src.add_argument("--synthetic", type=int, metavar="N",
                      help="SMOKE TEST ONLY: train on N generated toy images (one elliptical dome each; not the "
                           "paper's data) held in memory")
@@ -117,7 +120,7 @@ def _train(args: argparse.Namespace) -> int:
         from graspbench.dataset import Dataset, DatasetError, dataset_dir
         from graspbench.tasks import load_task
 
-        task = load_task(args.task)
+        task = load_task(args.task, getattr(args, "hand", None))
         preset = args.config or task.config.get("model", {}).get("preset", "cpu")
         cfg = get_config(preset)
         overrides = _task_overrides(task, preset)
@@ -128,7 +131,7 @@ def _train(args: argparse.Namespace) -> int:
                                f"(python -m graspbench dataset build --task {task.name})")
         camera = ds.camera
         name = f"{task.name}-{preset}"
-        info = {"task": task.name, "task_hash": task.hash, "task_overrides": overrides}
+        info = {"task": task.name, "task_hash": task.hash, "hand": task.config["hand"], "task_overrides": overrides}
     else:
         preset = args.config or "tiny"
         cfg = get_config(preset)

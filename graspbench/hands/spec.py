@@ -31,6 +31,8 @@ Schema (all lengths in m, angles in rad)::
     joints = { ring_j0 = 1.0 }         # joints not listed are 0 (open)
 
     power_grasp_center = [-0.052, 0.02, 0.11]  # optional, base frame: where a 70 mm ball is held
+    protocol = "simox"                 # optional: the quality protocol the planner accepts grasps under
+                                       # (graspbench.quality presets; "soft" for two-pad grippers)
 
     [sites.gcp]                        # optional extra sites, needed for URDF hands (URDF has none)
     body = "base_link"
@@ -54,7 +56,7 @@ from graspbench.errors import SpecError
 _TOP_KEYS = {
     "name", "description", "mjcf", "urdf", "base_body", "gcp_site", "tcp_site", "approach_axis",
     "static_links", "closing_step", "actors", "collision", "preshapes", "sites", "source", "license",
-    "power_grasp_center",
+    "power_grasp_center", "protocol",
 }
 _ACTOR_KEYS = {"name", "joints", "directions", "step"}
 _PRESHAPE_KEYS = {"tcp_site", "joints"}
@@ -116,6 +118,7 @@ class HandSpec:
     extra_sites: dict[str, SiteSpec] = field(default_factory=dict)
     description: str = ""
     power_grasp_center: tuple[float, float, float] | None = None  # base frame, m: a 70 mm ball held here
+    protocol: str = "simox"  # the planner's acceptance protocol (graspbench.quality preset name)
 
     @property
     def joints(self) -> tuple[JointSpec, ...]:
@@ -239,12 +242,13 @@ def load_hand(name_or_path: str | Path) -> HandSpec:
     """Load and validate a hand by folder name (under `assets/hands/`) or by path."""
     folder = hand_folder(name_or_path).resolve()
     manifest = folder / "hand.toml"
-    mtime = manifest.stat().st_mtime_ns if manifest.exists() else 0
-    return _load_hand_cached(manifest, mtime)
+    # the cache is keyed by every file of the folder (an edited model or mesh loads again)
+    stamp = tuple((str(p), p.stat().st_mtime_ns, p.stat().st_size) for p in sorted(folder.rglob("*")) if p.is_file())
+    return _load_hand_cached(manifest, stamp)
 
 
 @functools.lru_cache(maxsize=32)
-def _load_hand_cached(manifest: Path, _mtime: int) -> HandSpec:
+def _load_hand_cached(manifest: Path, _stamp: tuple) -> HandSpec:
     if not manifest.is_file():
         raise SpecError(f"{manifest}: missing hand manifest")
     try:
@@ -370,8 +374,17 @@ def _load_hand_cached(manifest: Path, _mtime: int) -> HandSpec:
         source_kind=kind, base_body=raw["base_body"], gcp_site=raw["gcp_site"], tcp_site=raw["tcp_site"],
         approach_axis=tuple(axis), static_links=static, actors=tuple(actors), link_collides=collides,
         preshapes=preshapes, extra_sites=extra_sites, description=str(raw.get("description", "")),
-        power_grasp_center=_vec3(raw, "power_grasp_center", err),
+        power_grasp_center=_vec3(raw, "power_grasp_center", err), protocol=_protocol(raw, err),
     )
+
+
+def _protocol(raw: dict, err) -> str:
+    from graspbench.quality import protocol_names
+
+    name = raw.get("protocol", "simox")
+    if not isinstance(name, str) or name not in protocol_names():
+        raise err("protocol", f"{name!r} is not a quality protocol (known: {', '.join(protocol_names())})")
+    return name
 
 
 def _vec3(raw: dict, key: str, err):

@@ -25,20 +25,84 @@ class MethodError(GraspbenchError, ValueError):
     """An unknown method name, or a plug-in that cannot be imported or is not a GraspMethod."""
 
 
-def dcnn_checkpoint(task) -> str:
-    """The checkpoint `dcnn` means for a task: [evaluation] checkpoint, else a model trained or shipped
-    for the task, else the shipped table1-cpu."""
+class DcnnUnavailable(MethodError):
+    """The task's hand has no trained DCNN: the configured or shipped checkpoint is another hand's."""
+
+
+def checkpoint_folder(name: str):
+    """The folder of checkpoint `name` (data/models/NAME, then assets/models/NAME, or a path), or None."""
+    from pathlib import Path
+
     from graspbench import paths
 
+    for root in (paths.data_dir() / "models", paths.assets_dir() / "models"):
+        if (root / name / "config.json").is_file():
+            return root / name
+    p = Path(name)
+    return p if (p / "config.json").is_file() else None
+
+
+def checkpoint_hand(folder) -> str | None:
+    """The hand a checkpoint was trained for: `hand` in its train_info.json, else the hand of the task
+    it names (tasks/<task>.toml, "NAME@HAND" included); None when it does not say."""
+    import json
+    from pathlib import Path
+
+    try:
+        info = json.loads((Path(folder) / "train_info.json").read_text())
+    except (OSError, ValueError):
+        return None
+    if info.get("hand"):
+        return str(info["hand"])
+    task = info.get("task")
+    if not task:
+        return None
+    if "@" in str(task):
+        return str(task).rpartition("@")[2]
+    try:
+        from graspbench.tasks import _file_hand, task_path
+
+        path = task_path(task)
+        return _file_hand(path) if path.is_file() else None
+    except Exception:  # noqa: BLE001 - an unknown task: the checkpoint does not say
+        return None
+
+
+def dcnn_checkpoint(task) -> str:
+    """The checkpoint `dcnn` means for a task, trained for the task's hand: [evaluation] checkpoint, else
+    a model trained for the task ("<task name>-cpu"), else the shipped "table1-cpu" (for its hand,
+    armar3_right; "table1@<hand>-cpu" for another hand). A checkpoint whose train_info names another
+    hand is skipped. Raises DcnnUnavailable when the task names a checkpoint (or one was found) that is
+    another hand's and none is this hand's — before any work; MethodError when there is none at all
+    (`run` then trains one)."""
+    hand = task.config["hand"]
     ev = task.config.get("evaluation", {}) or {}
-    if ev.get("checkpoint"):
-        return str(ev["checkpoint"])
-    for name in (f"{task.name}-cpu", "table1-cpu"):
-        for root in (paths.data_dir() / "models", paths.assets_dir() / "models"):
-            if (root / name / "config.json").is_file():
-                return name
-    raise MethodError(f"no DCNN checkpoint for task {task.name!r}: train one (python -m graspbench train --task "
-                      f"{task.name}) or set [evaluation] checkpoint in {task.path}")
+    explicit = str(ev["checkpoint"]) if ev.get("checkpoint") else None
+    candidates = ([explicit] if explicit else []) + [f"{task.name}-cpu", f"table1@{hand}-cpu", "table1-cpu"]
+    other: list[str] = []
+    for name in dict.fromkeys(candidates):
+        folder = checkpoint_folder(name)
+        if folder is None:
+            if name == explicit:
+                return name  # a path or name the DCNN loader reports itself
+            continue
+        trained_for = checkpoint_hand(folder)
+        if trained_for is None or trained_for == hand:
+            return name
+        other.append(f"{name!r} (trained for {trained_for})")
+    base = task.name.split("@", 1)[0]
+    flag = f" --hand {hand}" if "@" in task.name else ""
+    train = (f"train one: python -m graspbench run --task {base}{flag} --method dcnn with a task that names no "
+             f"[evaluation] checkpoint (e.g. --task table1{' --hand ' + hand if flag else ''}: plans, builds the "
+             f"dataset and trains, hours on 2 cores), or step by step: python -m graspbench plan --hand {hand}, "
+             f"dataset build --task table1{flag}, train --task table1{flag}")
+    if other or explicit:
+        raise DcnnUnavailable(
+            f"dcnn is unavailable for hand {hand!r} in task {task.name!r}: no DCNN trained for this hand (found "
+            f"{', '.join(other)}; looked for {', '.join(repr(c) for c in dict.fromkeys(candidates))} in data/models "
+            f"and assets/models); {train}; or run another method (oracle, centroid, random)")
+    raise MethodError(f"no DCNN checkpoint for task {task.name!r} (hand {hand}): train one (python -m graspbench "
+                      f"train --task {task.name}) or set [evaluation] checkpoint in {task.path}")
 
 
 def load_method(spec: str, task) -> GraspMethod:
@@ -49,6 +113,11 @@ def load_method(spec: str, task) -> GraspMethod:
         from graspbench.methods.dcnn import DcnnMethod
 
         ckpt = spec[5:] if spec.startswith("dcnn:") else dcnn_checkpoint(task)
+        folder = checkpoint_folder(ckpt)
+        trained_for = checkpoint_hand(folder) if folder is not None else None
+        if trained_for is not None and trained_for != task.config["hand"]:
+            raise DcnnUnavailable(f"{spec}: checkpoint {ckpt!r} was trained for hand {trained_for!r}, the task "
+                                  f"{task.name!r} uses {task.config['hand']!r}: its grasps are another hand's")
         m = DcnnMethod(ckpt)
         m.name = "dcnn" if spec == "dcnn" else m.name
         return m
