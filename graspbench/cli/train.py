@@ -26,7 +26,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--task", metavar="NAME", help="task name (tasks/NAME.toml) or a .toml path")
     p.add_argument("--hand", default=None, metavar="HAND",
-                   help="with --task: train for this hand (its dataset, `dataset build --task T --hand HAND`); "
+                   help="with --task: train for this hand (a folder under assets/hands/; its dataset: `dataset build "
+                        "--task T --hand HAND`); "
                         "the model goes to data/models/<task>@<hand>-<config>/")
     src.add_argument("--synthetic", type=int, metavar="N",
                      help="SMOKE TEST ONLY: train on N generated toy images (one elliptical dome each; not the "

@@ -44,7 +44,8 @@ def checkpoint_folder(name: str):
 
 def checkpoint_hand(folder) -> str | None:
     """The hand a checkpoint was trained for: `hand` in its train_info.json, else the hand of the task
-    it names (tasks/<task>.toml, "NAME@HAND" included); None when it does not say."""
+    it names ("NAME@HAND", else tasks/NAME.toml in tasks_dir() or the repository's tasks/); None when
+    it does not say."""
     import json
     from pathlib import Path
 
@@ -59,13 +60,15 @@ def checkpoint_hand(folder) -> str | None:
         return None
     if "@" in str(task):
         return str(task).rpartition("@")[2]
-    try:
-        from graspbench.tasks import _file_hand, task_path
+    from graspbench import paths
+    from graspbench.tasks import _file_hand
 
-        path = task_path(task)
-        return _file_hand(path) if path.is_file() else None
-    except Exception:  # noqa: BLE001 - an unknown task: the checkpoint does not say
-        return None
+    # the task file where it was trained: this checkout's tasks (a shipped model's task is one of them)
+    for root in dict.fromkeys((paths.tasks_dir(), paths.REPO_ROOT / "tasks")):
+        path = root / f"{task}.toml"
+        if path.is_file():
+            return _file_hand(path)
+    return None
 
 
 def dcnn_checkpoint(task) -> str:
