@@ -572,16 +572,21 @@ def _grasp_databases(task, plan_missing: bool, progress, t0: float, be=None) -> 
     """Per training object: its database path, checksum and grasp count; plans missing ones first."""
     from graspbench.grasp_db import db_path, read_db
 
+    from graspbench.hands.registry import hand_hash_of
+
     hand = task.config["hand"]
     objects = task.config["objects"]["train"]
     planner = task.config["planner"]
-    missing = [o for o in objects if not db_path(hand, o).is_file()]
+    current = hand_hash_of(hand)
+    # a database of another hand hash (the hand was edited since) is not this hand's: plan it again
+    missing = [o for o in objects if not db_path(hand, o).is_file()
+               or read_db(db_path(hand, o)).meta.get("hand_hash") != current]
     planned: list[str] = []
     if missing:
         cmd = (f"python -m graspbench plan --objects {' '.join(missing)} --hand {hand} --seed {planner['seed']} "
                f"--grasps {planner['grasps']}" + (f" --preset {planner['preset']}" if planner["preset"] != "default" else ""))
         if not plan_missing:
-            raise DatasetError(f"no grasp database for {', '.join(missing)} (hand {hand}) under "
+            raise DatasetError(f"no grasp database for {', '.join(missing)} (hand {hand}, hash {current}) under "
                                f"{db_path(hand, missing[0]).parent}; run: {cmd}")
         try:
             from graspbench.planner import plan_objects

@@ -228,6 +228,33 @@ def test_editing_hand_toml_replans_and_force_always_replans(env, fresh):
     shutil.rmtree(folder)
 
 
+def test_readers_of_a_database_refuse_or_replan_another_hand_hash(env, fresh):
+    """The oracle refuses a grasp database of an edited hand; the dataset stage plans it again."""
+    import time
+
+    from graspbench.dataset import DatasetError, _grasp_databases
+    from graspbench.grasp_db import GraspDatabaseError
+    from graspbench.methods.baselines import OracleMethod
+    from graspbench.planner import plan_objects
+    from graspbench.tasks import load_task, planner_config
+
+    folder = copy_hand(env, "parallel_gripper", "gripper_stale")
+    task = load_task("tiny", "gripper_stale")
+    plan_objects(["box"], hand="gripper_stale", config=planner_config(task.config["planner"]), workers=1)
+    assert len(OracleMethod.for_task(task).poses("box")) == 4
+    toml = folder / "hand.toml"
+    toml.write_text(toml.read_text().replace("closing_step = 0.0005", "closing_step = 0.0004"))
+    with pytest.raises(GraspDatabaseError, match=r"box.npz: planned with another model of hand 'gripper_stale'.*"
+                                                 r"plan --hand gripper_stale --objects box"):
+        OracleMethod.for_task(task).poses("box")
+    with pytest.raises(DatasetError, match=r"no grasp database for box \(hand gripper_stale, hash "):
+        _grasp_databases(task, False, None, time.perf_counter())
+    dbs, planned = _grasp_databases(task, True, None, time.perf_counter())
+    assert planned == ["box"] and dbs["box"]["grasps"] == 4
+    assert len(OracleMethod.for_task(task).poses("box")) == 4
+    shutil.rmtree(folder)
+
+
 def test_an_edited_hand_changes_dataset_and_evaluation_keys(env):
     from graspbench.benchmark import evaluation_key
     from graspbench.tasks import load_task

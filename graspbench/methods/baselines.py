@@ -104,6 +104,13 @@ class OracleMethod(GroundTruthMethod):
             db = read_db(path)
             if len(db) == 0:
                 raise GraspDatabaseError(f"{path}: the grasp database of {object_name!r} is empty")
+            from graspbench.hands.registry import hand_hash_of
+
+            current = hand_hash_of(self.hand)
+            if db.meta.get("hand_hash") != current:
+                raise GraspDatabaseError(f"{path}: planned with another model of hand {self.hand!r} (hand hash "
+                                         f"{db.meta.get('hand_hash')} there, {current} now); plan it again: "
+                                         f"python -m graspbench plan --hand {self.hand} --objects {object_name}")
             self._poses[object_name] = db.poses
         return self._poses[object_name]
 
