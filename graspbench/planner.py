@@ -18,10 +18,12 @@ One attempt (`GraspPlanner.attempt`), all in the object frame (the object sits a
    kept and its palm contacts added (Simox's `moveEEFAway(approachDir = n, 5 mm, 10)`, "retreating hand
    (small object)"; see docs/planner.md for why "away" and not "closer");
 6. accept if force closure holds (`GraspScorer.force_closure`, the fast exact test) and the quality
-   (computed only then: the 6-D hull is the expensive part) is ≥ `min_quality` (0.01, as in Simox's
-   demo) under the acceptance protocol: `protocol = "hand"` (the presets) means the hand's own
-   `protocol` entry in hand.toml — "simox" (the paper's) unless the hand says otherwise; two-pad
-   grippers say "soft" (soft-finger contacts: a point contact per pad is never force closure).
+   (computed only then: the 6-D hull is the expensive part) is ≥ `min_quality` under the acceptance
+   protocol. Both are the hand's unless the config names them: `protocol = "hand"` (the presets) is the
+   hand's `protocol` in hand.toml — "simox" (the paper's) unless the hand says otherwise — and
+   `min_quality = None` the hand's `min_quality`, else 0.01 (Simox's demo). Two-pad grippers say
+   "soft" (soft-finger contacts: a point contact per pad is never force closure) and 0 (see
+   docs/planner.md: the soft epsilon of a pinch is bounded by the torsion term).
 
 Randomness: attempt k of object `name` with seed s draws from
 `default_rng(SeedSequence(s, spawn_key=(object_key(name), k)))` — the k-th grandchild of
@@ -90,8 +92,9 @@ class PlannerConfig:
         step (m), "away" (+n, Simox's moveEEFAway) or "closer" (−n).
       min_contacts: fewer contacts than this reject the attempt (2).
       require_force_closure, protocol, min_quality: acceptance (quality under `protocol`; "hand" =
-        the hand's `protocol` in hand.toml, resolved by `resolve_config` before planning, so a
-        database records the concrete protocol name).
+        the hand's `protocol` in hand.toml; min_quality None = the hand's `min_quality`, else
+        DEFAULT_MIN_QUALITY; both resolved by `resolve_config` before planning, so a database records
+        concrete values).
     Budget (how long to search; never changes which grasps are found, only how many):
       grasps: accepted grasps wanted per object.
       max_attempts: attempt indices per object, over all runs (the database resumes below it).
@@ -118,7 +121,7 @@ class PlannerConfig:
     min_contacts: int = 2
     require_force_closure: bool = True
     protocol: str = "hand"
-    min_quality: float = 0.01
+    min_quality: float | None = None
     grasps: int = 250
     max_attempts: int = 10000
     timeout: float = 600.0
@@ -143,7 +146,7 @@ class PlannerConfig:
             if not getattr(self, key) > 0:
                 raise PlannerError(f"planner config: {key} must be > 0, got {getattr(self, key)!r}")
         for key in ("palm_contact_distance", "low_contact_retries", "min_contacts", "min_quality", "give_up_after"):
-            if getattr(self, key) < 0:
+            if getattr(self, key) is not None and getattr(self, key) < 0:
                 raise PlannerError(f"planner config: {key} must be ≥ 0, got {getattr(self, key)!r}")
         from graspbench.quality import protocol_names
 
@@ -182,10 +185,18 @@ PRESETS: dict[str, PlannerConfig] = {
 }
 
 
+DEFAULT_MIN_QUALITY = 0.01  # Simox's demo, on its normalised quality
+
+
 def resolve_config(config: PlannerConfig, hand) -> PlannerConfig:
-    """`config` with `protocol = "hand"` replaced by the hand's acceptance protocol (`hand.protocol`,
-    from hand.toml; "simox" by default)."""
-    return replace(config, protocol=hand.protocol) if config.protocol == "hand" else config
+    """`config` with the hand's acceptance rule filled in: `protocol = "hand"` → `hand.protocol`
+    (hand.toml; "simox" by default), `min_quality = None` → `hand.min_quality`, else DEFAULT_MIN_QUALITY."""
+    if config.protocol == "hand":
+        config = replace(config, protocol=hand.protocol)
+    if config.min_quality is None:
+        mq = getattr(hand, "min_quality", None)
+        config = replace(config, min_quality=DEFAULT_MIN_QUALITY if mq is None else float(mq))
+    return config
 
 
 def get_config(preset: str = "default", **overrides) -> PlannerConfig:

@@ -347,17 +347,21 @@ def test_the_gripper_is_accepted_under_its_soft_protocol_and_never_with_hard_con
     assert hand.protocol == "soft"
     base = GraspPlanner(hand, box, get_config("default"))
     assert base.config.protocol == "soft"
+    assert base.config.min_quality == 0.0  # the hand's: every soft-contact force-closure grasp
     counts = {}
-    for proto in ("hand", "classical", "simox"):
-        p = GraspPlanner(hand, box, get_config("default", protocol=proto), scene=base.scene)
+    # Simox's test with its slack calls a flat two-contact wrench space force closure; its quality
+    # (about 0) fails the paper's 0.01 threshold
+    for proto, mq in (("hand", None), ("classical", None), ("simox", 0.01)):
+        p = GraspPlanner(hand, box, get_config("default", protocol=proto, min_quality=mq), scene=base.scene)
         counts[p.config.protocol] = Counter(p.attempt(0, k).outcome for k in range(150))
-    assert counts["soft"]["accepted"] >= 2, counts
+    assert counts["soft"]["accepted"] >= 4, counts
     assert counts["classical"]["accepted"] == 0 and counts["simox"]["accepted"] == 0, counts
     # the same pad contacts: hard point contacts are never force closure with two pads
     assert counts["classical"]["low_contacts"] == counts["soft"]["low_contacts"]
+    assert counts["classical"]["not_force_closure"] == 150 - counts["classical"]["low_contacts"]
 
 
-def test_an_unknown_hand_protocol_is_a_named_error(env):
+def test_an_unknown_hand_protocol_or_a_bad_threshold_is_a_named_error(env):
     from graspbench.hands import load_hand
     from graspbench.planner import PlannerError, get_config
 
@@ -370,6 +374,12 @@ def test_an_unknown_hand_protocol_is_a_named_error(env):
     shutil.rmtree(folder)
     with pytest.raises(PlannerError, match="protocol='squishy'"):
         get_config("default", protocol="squishy")
+    folder = copy_hand(env, "parallel_gripper", "gripper_bad_quality")
+    toml = folder / "hand.toml"
+    toml.write_text(toml.read_text().replace("min_quality = 0.0", "min_quality = -1"))
+    with pytest.raises(SpecError, match=r"gripper_bad_quality/hand.toml: min_quality: -1 must be a finite number ≥ 0"):
+        load_hand("gripper_bad_quality")
+    shutil.rmtree(folder)
 
 
 # ---------------------------------------------------------------------- leaderboard

@@ -86,13 +86,14 @@ def test_config_round_trips_through_json_and_rejects_bad_values():
     simox = PRESETS["simox"]
     assert (simox.sampling, simox.roll, simox.palm_contacts) == ("simox", "simox", True)
     assert (simox.retreat_step, simox.max_retreat, simox.palm_contact_distance) == (0.001, 1.0, 0.003)
-    assert (simox.low_contact_retries, simox.low_contact_step, simox.min_quality) == (10, 0.005, 0.01)
+    assert (simox.low_contact_retries, simox.low_contact_step, simox.min_quality) == (10, 0.005, None)
     # acceptance under the hand's own protocol (hand.toml; ARMAR-III: Simox's, as the paper)
     assert simox.protocol == "hand" and simox.require_force_closure and simox.preshape is None
     from graspbench.hands import load_hand
     from graspbench.planner import resolve_config
 
     assert resolve_config(simox, load_hand(HAND)).protocol == "simox"
+    assert resolve_config(simox, load_hand(HAND)).min_quality == 0.01
     assert PlannerConfig() == PRESETS["default"]
     # budgets do not change which grasps are found: they are not part of the behaviour
     assert get_config("default", grasps=7, max_attempts=9).behaviour() == PRESETS["default"].behaviour()

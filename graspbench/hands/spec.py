@@ -33,6 +33,7 @@ Schema (all lengths in m, angles in rad)::
     power_grasp_center = [-0.052, 0.02, 0.11]  # optional, base frame: where a 70 mm ball is held
     protocol = "simox"                 # optional: the quality protocol the planner accepts grasps under
                                        # (graspbench.quality presets; "soft" for two-pad grippers)
+    min_quality = 0.01                 # optional: the planner's quality threshold under that protocol
 
     [sites.gcp]                        # optional extra sites, needed for URDF hands (URDF has none)
     body = "base_link"
@@ -56,7 +57,7 @@ from graspbench.errors import SpecError
 _TOP_KEYS = {
     "name", "description", "mjcf", "urdf", "base_body", "gcp_site", "tcp_site", "approach_axis",
     "static_links", "closing_step", "actors", "collision", "preshapes", "sites", "source", "license",
-    "power_grasp_center", "protocol",
+    "power_grasp_center", "protocol", "min_quality",
 }
 _ACTOR_KEYS = {"name", "joints", "directions", "step"}
 _PRESHAPE_KEYS = {"tcp_site", "joints"}
@@ -119,6 +120,7 @@ class HandSpec:
     description: str = ""
     power_grasp_center: tuple[float, float, float] | None = None  # base frame, m: a 70 mm ball held here
     protocol: str = "simox"  # the planner's acceptance protocol (graspbench.quality preset name)
+    min_quality: float | None = None  # the planner's quality threshold for this hand (None: the planner's, 0.01)
 
     @property
     def joints(self) -> tuple[JointSpec, ...]:
@@ -375,7 +377,17 @@ def _load_hand_cached(manifest: Path, _stamp: tuple) -> HandSpec:
         approach_axis=tuple(axis), static_links=static, actors=tuple(actors), link_collides=collides,
         preshapes=preshapes, extra_sites=extra_sites, description=str(raw.get("description", "")),
         power_grasp_center=_vec3(raw, "power_grasp_center", err), protocol=_protocol(raw, err),
+        min_quality=_min_quality(raw, err),
     )
+
+
+def _min_quality(raw: dict, err) -> float | None:
+    if "min_quality" not in raw:
+        return None
+    v = raw["min_quality"]
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0 <= v < float("inf"):
+        raise err("min_quality", f"{v!r} must be a finite number ≥ 0")
+    return float(v)
 
 
 def _protocol(raw: dict, err) -> str:
