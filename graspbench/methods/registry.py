@@ -93,12 +93,10 @@ def dcnn_checkpoint(task) -> str:
         if trained_for is None or trained_for == hand:
             return name
         other.append(f"{name!r} (trained for {trained_for})")
-    base = task.name.split("@", 1)[0]
-    flag = f" --hand {hand}" if "@" in task.name else ""
-    train = (f"train one: python -m graspbench run --task {base}{flag} --method dcnn with a task that names no "
-             f"[evaluation] checkpoint (e.g. --task table1{' --hand ' + hand if flag else ''}: plans, builds the "
-             f"dataset and trains, hours on 2 cores), or step by step: python -m graspbench plan --hand {hand}, "
-             f"dataset build --task table1{flag}, train --task table1{flag}")
+    train = (f"train one: python -m graspbench dataset build --task table1 --hand {hand} (plans the training "
+             f"objects' grasp databases for {hand} and renders the samples), then python -m graspbench train --task "
+             f"table1 --hand {hand} (hours on 2 cores; it writes data/models/table1@{hand}-cpu, which dcnn then "
+             f"finds for every task with this hand)")
     if other or explicit:
         raise DcnnUnavailable(
             f"dcnn is unavailable for hand {hand!r} in task {task.name!r}: no DCNN trained for this hand (found "
