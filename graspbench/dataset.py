@@ -578,9 +578,9 @@ def _grasp_databases(task, plan_missing: bool, progress, t0: float, be=None) -> 
     objects = task.config["objects"]["train"]
     planner = task.config["planner"]
     current = hand_hash_of(hand)
-    # a database of another hand hash (the hand was edited since) is not this hand's: plan it again
+    # a database recording another hand hash (the hand was edited since) is not this hand's: plan it again
     missing = [o for o in objects if not db_path(hand, o).is_file()
-               or read_db(db_path(hand, o)).meta.get("hand_hash") != current]
+               or read_db(db_path(hand, o)).meta.get("hand_hash") not in (None, current)]
     planned: list[str] = []
     if missing:
         cmd = (f"python -m graspbench plan --objects {' '.join(missing)} --hand {hand} --seed {planner['seed']} "

@@ -601,8 +601,8 @@ class _ObjectState:
                 raise
             self.replaced_note = " (replaced an unreadable database, --force)"
             return
-        stored_hash = db.meta.get("hand_hash")
-        if self.hand_hash and stored_hash != self.hand_hash:
+        stored_hash = db.meta.get("hand_hash")  # None: a database written without one (by hand): not checked
+        if self.hand_hash and stored_hash is not None and stored_hash != self.hand_hash:
             # the hand changed (manifest, model or a mesh): its grasps are not this hand's; plan again
             self.replaced_note = (f" (replaced: it was planned with another model of hand {self.hand!r}, hand hash "
                                   f"{stored_hash} there, {self.hand_hash} now)")

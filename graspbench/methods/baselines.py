@@ -107,7 +107,7 @@ class OracleMethod(GroundTruthMethod):
             from graspbench.hands.registry import hand_hash_of
 
             current = hand_hash_of(self.hand)
-            if db.meta.get("hand_hash") != current:
+            if db.meta.get("hand_hash") not in (None, current):  # None: a database made by hand, no hash
                 raise GraspDatabaseError(f"{path}: planned with another model of hand {self.hand!r} (hand hash "
                                          f"{db.meta.get('hand_hash')} there, {current} now); plan it again: "
                                          f"python -m graspbench plan --hand {self.hand} --objects {object_name}")
