@@ -1,4 +1,7 @@
-"""The leaderboard: one row per (task, method) from the saved `results/<task>/<method>/table1.json`.
+"""The leaderboard: one row per (task, hand, method) from the saved `results/<task>/<method>/table1.json`.
+
+The hand of a row: `meta.hand` of its table1.json, else the hand of its task file (runs made before
+the hand was recorded); a run with `--hand H` lives under results/<task>@H/ and names H.
 
 Rebuilt from the tables alone (never from a run in memory), so it is the same whoever builds it and
 whenever: no timestamps of its own, rows sorted by task, then Average Force Closure (best first).
@@ -18,7 +21,7 @@ from graspbench.report import FC_FOOTNOTE, PAPER_MEAN, protocol_value, read_tabl
 PAPER_NAME = "paper (Schmidt et al. 2018)"
 # Tasks whose objects and protocol are the paper's, so the paper's mean belongs beside them.
 PAPER_TASKS = ("table1", "table1-quick")
-HEADER = ["task", "method", "protocol", "samples/object", "perturbations", "valid", "avg force closure", "fc lo",
+HEADER = ["task", "hand", "method", "protocol", "samples/object", "perturbations", "valid", "avg force closure", "fc lo",
           "fc hi", "avg force closure (colliding left out)", "quality", "avpp", "nominal fc", "epsilon", "failures",
           "protocols", "commit", "date"]
 # Per protocol P (columns "P: <metric>"), after HEADER in the CSV; the Markdown's second table.
@@ -36,8 +39,9 @@ def _row(path: Path, root: Path) -> dict[str, Any]:
     task_dir, method_dir = path.parent.parent.name, path.parent.name
     ci = m.get("force_closure_ci") or [None, None]
     names = table_protocols(t, meta)
+    task = str(meta.get("task", task_dir))
     row = {
-        "task": str(meta.get("task", task_dir)), "method": str(meta.get("method", method_dir)), "protocol": names[0],
+        "task": task, "hand": hand_of(task, meta), "method": str(meta.get("method", method_dir)), "protocol": names[0],
         "samples/object": meta.get("samples_per_object"), "perturbations": meta.get("perturbations"),
         "valid": m.get("valid"), "avg force closure": m.get("force_closure"), "fc lo": ci[0], "fc hi": ci[1],
         "avg force closure (colliding left out)": m.get("force_closure_valid"),
@@ -49,6 +53,20 @@ def _row(path: Path, root: Path) -> dict[str, Any]:
     for p in names:
         row["by_protocol"][p] = {f: protocol_value(m, p, key, t, meta)[0] for f, key in PROTOCOL_FIELDS}
     return row
+
+
+def hand_of(task_name: str, meta: dict[str, Any]) -> str:
+    """The hand of a run: its recorded `hand`, else "NAME@HAND"'s HAND, else its task file's hand."""
+    if meta.get("hand"):
+        return str(meta["hand"])
+    if "@" in task_name:
+        return task_name.rpartition("@")[2]
+    try:
+        from graspbench.tasks import load_task
+
+        return str(load_task(task_name).config["hand"])
+    except Exception:  # noqa: BLE001 - a task file that is gone: say so, do not drop the row
+        return "unknown"
 
 
 def collect(results_root: Path) -> list[dict[str, Any]]:
@@ -63,7 +81,7 @@ def collect(results_root: Path) -> list[dict[str, Any]]:
             warnings.warn(f"leaderboard: skipping {path}: {exc}")
     for task in sorted({r["task"] for r in rows} & set(PAPER_TASKS)):
         fc = PAPER_MEAN["force_closure"]  # one number; the paper does not say which denominator (both shown)
-        rows.append({"task": task, "method": PAPER_NAME, "protocol": "simox", "samples/object": 256,
+        rows.append({"task": task, "hand": "armar3_right", "method": PAPER_NAME, "protocol": "simox", "samples/object": 256,
                      "perturbations": 300, "valid": PAPER_MEAN["valid"], "avg force closure": fc,
                      "fc lo": None, "fc hi": None, "avg force closure (colliding left out)": fc,
                      "quality": PAPER_MEAN["quality"], "avpp": PAPER_MEAN["avpp"], "nominal fc": None,
@@ -76,7 +94,7 @@ def collect(results_root: Path) -> list[dict[str, Any]]:
         v = r["avg force closure"]
         return float(v) if isinstance(v, (int, float)) and math.isfinite(v) else -1.0
 
-    return sorted(rows, key=lambda r: (r["task"], -fc(r), r["method"]))
+    return sorted(rows, key=lambda r: (r["task"], r["hand"], -fc(r), r["method"]))
 
 
 def _pct(v: Any) -> str:
@@ -94,7 +112,7 @@ def protocol_columns(rows: list[dict[str, Any]]) -> list[str]:
 
 
 def markdown(rows: list[dict[str, Any]]) -> str:
-    header = ["task", "method", "protocol", "samples/object", "perturbations", "valid", "avg force closure (95% CI)",
+    header = ["task", "hand", "method", "protocol", "samples/object", "perturbations", "valid", "avg force closure (95% CI)",
               "avg FC, colliding copies left out", "quality", "AVPP necessary", "nominal FC", "classical ε", "failures",
               "commit", "date"]
     lines = ["# Leaderboard", "",
@@ -103,14 +121,14 @@ def markdown(rows: list[dict[str, Any]]) -> str:
              "table is each run's headline protocol (column `protocol`); the second sets every protocol a run "
              "scored side by side, on the same executed grasps. Average Force Closure has two denominators: "
              "displaced copies that start in collision counted as failures, or left out.", "",
-             "| " + " | ".join(header) + " |", "|" + "|".join(["---"] * 3 + ["---:"] * (len(header) - 3)) + "|"]
+             "| " + " | ".join(header) + " |", "|" + "|".join(["---"] * 4 + ["---:"] * (len(header) - 4)) + "|"]
     paper_mark = lambda r: " †" if r["method"] == PAPER_NAME else ""  # noqa: E731
     for r in rows:
         fc = _pct(r["avg force closure"]) + paper_mark(r)
         if r["fc lo"] is not None and r["fc hi"] is not None:
             fc += f" [{100 * r['fc lo']:.1f}–{100 * r['fc hi']:.1f}%]"
         fcv = r.get("avg force closure (colliding left out)")
-        cells = [r["task"], r["method"], r.get("protocol") or "–",
+        cells = [r["task"], r["hand"], r["method"], r.get("protocol") or "–",
                  "–" if r["samples/object"] is None else str(r["samples/object"]),
                  "–" if r["perturbations"] is None else str(r["perturbations"]), _pct(r["valid"]), fc,
                  ("not recorded" if fcv is None else _pct(fcv) + paper_mark(r)),
@@ -123,8 +141,8 @@ def markdown(rows: list[dict[str, Any]]) -> str:
               "Per protocol: average force closure with colliding copies counted as failures / left out, and the "
               "protocol's quality (Simox's for simox, the Ferrari–Canny ε for classical and soft). "
               "“not recorded”: the run did not score that protocol (nothing here is estimated).", ""]
-    head2 = ["task", "method"] + [f"{p}: avg FC (failures / left out)" for p in names] + [f"{p}: quality" for p in names]
-    lines += ["| " + " | ".join(head2) + " |", "|" + "|".join(["---"] * 2 + ["---:"] * (len(head2) - 2)) + "|"]
+    head2 = ["task", "hand", "method"] + [f"{p}: avg FC (failures / left out)" for p in names] + [f"{p}: quality" for p in names]
+    lines += ["| " + " | ".join(head2) + " |", "|" + "|".join(["---"] * 3 + ["---:"] * (len(head2) - 3)) + "|"]
     for r in rows:
         bp = r.get("by_protocol", {})
         fcs, qs = [], []
@@ -137,7 +155,7 @@ def markdown(rows: list[dict[str, Any]]) -> str:
             a, b = v["avg force closure"], v["avg force closure (colliding left out)"]
             fcs.append(f"{_pct(a)}{paper_mark(r)} / {'not recorded' if b is None else _pct(b) + paper_mark(r)}")
             qs.append(_num(v["quality"], ".3f" if p == "simox" else ".4f"))
-        lines.append("| " + " | ".join([r["task"], r["method"]] + fcs + qs) + " |")
+        lines.append("| " + " | ".join([r["task"], r["hand"], r["method"]] + fcs + qs) + " |")
     return "\n".join(lines) + "\n"
 
 

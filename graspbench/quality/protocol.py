@@ -184,9 +184,11 @@ def check_shared_perturbations(protocols) -> None:
 
 def parse_protocol_names(value: Any, where: str = "protocols") -> tuple[str, ...]:
     """A task's list of protocol names (`[evaluation] protocols`), checked: a non-empty list of distinct
-    preset names whose pose-uncertainty settings agree. The first is the headline. ValueError naming
-    `where`, the entry and the known names."""
-    known = ", ".join(protocol_names())
+    preset names whose pose-uncertainty settings agree. The first is the headline. "hand" stands for
+    the hand's own protocol (its hand.toml `protocol`), resolved where the hand is known
+    (`graspbench.benchmark.EvaluationConfig.for_task`). ValueError naming `where`, the entry and the
+    known names."""
+    known = ", ".join(("hand",) + protocol_names())
     if isinstance(value, str) or not isinstance(value, (list, tuple)):
         raise ValueError(f"{where}: must be a list of protocol names (known: {known}), got {value!r}")
     if not value:
@@ -195,13 +197,13 @@ def parse_protocol_names(value: Any, where: str = "protocols") -> tuple[str, ...
     for i, name in enumerate(value):
         if not isinstance(name, str):
             raise ValueError(f"{where}: entry {i + 1} ({name!r}) is not a protocol name; known: {known}")
-        if name not in PRESETS:
+        if name not in PRESETS and name != "hand":
             raise ValueError(f"{where}: entry {i + 1}, {name!r}, is not a quality protocol; known: {known}")
         if name in seen:
             raise ValueError(f"{where}: entry {i + 1}, {name!r}, is listed twice")
         seen.append(name)
     try:
-        check_shared_perturbations([PRESETS[n] for n in seen])
+        check_shared_perturbations([PRESETS[n] for n in seen if n != "hand"])
     except ValueError as exc:
         raise ValueError(f"{where}: {exc}") from None
     return tuple(seen)
