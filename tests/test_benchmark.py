@@ -312,7 +312,7 @@ def test_protocol_names_are_checked_when_the_task_is_read(task, fresh, tmp_path)
     bad = tmp_path / "badprot.toml"
     bad.write_text(TASK.replace('name = "tiny"', 'name = "badprot"') + 'protocols = ["simox", "hard"]\n')
     with pytest.raises(TaskError, match=re.escape(f"{bad} [evaluation] protocols: entry 2, 'hard', is not a quality "
-                                                  "protocol; known: classical, simox, soft")):
+                                                  "protocol; known: hand, classical, simox, soft")):
         load_task(bad)
     with pytest.raises(TaskError, match="listed twice"):
         task.with_overrides(evaluation={"protocols": ["soft", "soft"]})

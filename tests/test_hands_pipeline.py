@@ -390,8 +390,10 @@ def test_leaderboard_rows_name_their_hand(env, tmp_path):
     eye = [[1.0 if i == j else 0.0 for j in range(4)] for i in range(4)]
     rec = {"object": "apple", "sample_index": 0, "status": "ok", "reason": "", "valid": True, "avpp_needed": False,
            "avpp_distance": 0.0, "avpp_freed": False, "z_shift": 0.0, "force_closure": True, "quality": 0.1,
-           "epsilon": 0.01, "robustness": 0.5, "contacts": 2, "T_cam_obj": eye, "T_cam_pred": eye, "T_cam_gcp": eye,
-           "seconds": 0.1}
+           "epsilon": 0.01, "robustness": 0.5, "robustness_valid": 0.6, "contacts": 2, "T_cam_obj": eye,
+           "T_cam_pred": eye, "T_cam_gcp": eye, "seconds": 0.1, "protocol": "simox",
+           "protocols": {"simox": {"force_closure": True, "quality": 0.1, "robustness": 0.5, "robustness_valid": 0.6,
+                                   "perturbation_force_closure": 1}}}
     for task, hand in (("table1-quick", "armar3_right"), ("table1-quick@parallel_gripper", "parallel_gripper")):
         write_table(tmp_path / task / "oracle", aggregate([rec], n_boot=5), title="t",
                     meta={"task": task, "method": "oracle", "hand": hand})
