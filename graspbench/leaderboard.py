@@ -23,7 +23,7 @@ PAPER_NAME = "paper (Schmidt et al. 2018)"
 PAPER_TASKS = ("table1", "table1-quick")
 HEADER = ["task", "hand", "method", "protocol", "samples/object", "perturbations", "valid", "avg force closure", "fc lo",
           "fc hi", "avg force closure (colliding left out)", "quality", "avpp", "nominal fc", "epsilon", "failures",
-          "protocols", "commit", "date"]
+          "r vs paper (fc)", "protocols", "commit", "date"]
 # Per protocol P (columns "P: <metric>"), after HEADER in the CSV; the Markdown's second table.
 PROTOCOL_FIELDS = (("avg force closure", "force_closure"), ("avg force closure (colliding left out)",
                                                              "force_closure_valid"),
@@ -46,7 +46,9 @@ def _row(path: Path, root: Path) -> dict[str, Any]:
         "valid": m.get("valid"), "avg force closure": m.get("force_closure"), "fc lo": ci[0], "fc hi": ci[1],
         "avg force closure (colliding left out)": m.get("force_closure_valid"),
         "quality": m.get("quality"), "avpp": m.get("avpp"), "nominal fc": m.get("nominal_force_closure"),
-        "epsilon": m.get("epsilon"), "failures": m.get("failures"), "protocols": " ".join(names),
+        "epsilon": m.get("epsilon"), "failures": m.get("failures"),
+        "r vs paper (fc)": ((t.get("paper") or {}).get("agreement") or {}).get("force_closure"),
+        "protocols": " ".join(names),
         "commit": meta.get("commit"), "date": meta.get("date"), "source": str(path.relative_to(root)),
         "by_protocol": {},
     }
@@ -85,7 +87,7 @@ def collect(results_root: Path) -> list[dict[str, Any]]:
                      "perturbations": 300, "valid": PAPER_MEAN["valid"], "avg force closure": fc,
                      "fc lo": None, "fc hi": None, "avg force closure (colliding left out)": fc,
                      "quality": PAPER_MEAN["quality"], "avpp": PAPER_MEAN["avpp"], "nominal fc": None,
-                     "epsilon": None, "failures": None, "protocols": "simox", "commit": None, "date": None,
+                     "epsilon": None, "failures": None, "r vs paper (fc)": None, "protocols": "simox", "commit": None, "date": None,
                      "source": "graspbench.report.PAPER_MEAN",
                      "by_protocol": {"simox": {"avg force closure": fc, "avg force closure (colliding left out)": fc,
                                                "nominal fc": None, "quality": PAPER_MEAN["quality"]}}})
@@ -114,13 +116,14 @@ def protocol_columns(rows: list[dict[str, Any]]) -> list[str]:
 def markdown(rows: list[dict[str, Any]]) -> str:
     header = ["task", "hand", "method", "protocol", "samples/object", "perturbations", "valid", "avg force closure (95% CI)",
               "avg FC, colliding copies left out", "quality", "AVPP necessary", "nominal FC", "classical ε", "failures",
-              "commit", "date"]
+              "r vs paper", "commit", "date"]
     lines = ["# Leaderboard", "",
              "Built from the `results/<task>/<method>/table1.json` files by `python -m graspbench leaderboard`; "
              "means over objects (see each table1.md); the paper row is the mean of the paper's Table I. The first "
              "table is each run's headline protocol (column `protocol`); the second sets every protocol a run "
              "scored side by side, on the same executed grasps. Average Force Closure has two denominators: "
-             "displaced copies that start in collision counted as failures, or left out.", "",
+             "displaced copies that start in collision counted as failures, or left out. `r vs paper`: Pearson r of the "
+             "run's per-object force closure (simox, colliding copies = failures) with the paper's Table I.", "",
              "| " + " | ".join(header) + " |", "|" + "|".join(["---"] * 4 + ["---:"] * (len(header) - 4)) + "|"]
     paper_mark = lambda r: " †" if r["method"] == PAPER_NAME else ""  # noqa: E731
     for r in rows:
@@ -134,6 +137,7 @@ def markdown(rows: list[dict[str, Any]]) -> str:
                  ("not recorded" if fcv is None else _pct(fcv) + paper_mark(r)),
                  _num(r["quality"], ".3f"), _pct(r["avpp"]), _pct(r["nominal fc"]), _num(r["epsilon"], ".4f"),
                  "–" if r["failures"] is None else str(r["failures"]),
+                 _num(r.get("r vs paper (fc)"), ".2f"),
                  "–" if not r["commit"] else f"`{str(r['commit'])[:10]}`", "–" if not r["date"] else str(r["date"])]
         lines.append("| " + " | ".join(cells) + " |")
     names = protocol_columns(rows)

@@ -271,9 +271,47 @@ def aggregate(records: list[dict], *, seed: int = 0, n_boot: int = 1000, objects
     names = [r["object"] for r in rows]
     paper = {"objects": {n: dict(PAPER_TABLE1[n]) for n in names if n in PAPER_TABLE1},
              "mean": _paper_mean(names), "mean_all": dict(PAPER_MEAN)}
+    paper["agreement"] = paper_agreement(rows, protocols)
     return {"objects": rows, "mean": mean, "paper": paper, "metrics": list(METRICS), "protocols": list(protocols),
             "protocol_metrics": [m[0] for m in PROTOCOL_METRICS],
             "bootstrap": {"n_boot": int(n_boot), "seed": int(seed), "level": 0.95, "kind": "percentile"}}
+
+
+AGREEMENT_METRICS = (("force_closure", "force_closure", "Average Force Closure, colliding copies = failures"),
+                     ("force_closure_valid", "force_closure", "Average Force Closure, colliding copies left out"),
+                     ("quality", "quality", "Quality"), ("valid", "valid", "Grasp is valid"))
+
+
+def paper_agreement(rows: list[dict], protocols) -> dict[str, Any]:
+    """How well our per-object values follow the paper's: Pearson r over the objects both have, per
+    metric, under the simox protocol (the paper's; None when the run did not score it or fewer than 3
+    objects are the paper's). The same r for a baseline as for a learned method says the objects, not the
+    method, drive the agreement. rows: aggregated per-object rows (with "protocols")."""
+    out: dict[str, Any] = {"protocol": "simox", "objects": 0}
+    pairs = [(r, PAPER_TABLE1[r["object"]]) for r in rows if r["object"] in PAPER_TABLE1]
+    out["objects"] = len(pairs)
+    for key, pk, _label in AGREEMENT_METRICS:
+        out[key] = None
+        if "simox" not in protocols or len(pairs) < 3:
+            continue
+        ours = [(r.get("protocols", {}).get("simox", {}) | {"valid": r.get("valid")}).get(key) for r, _ in pairs]
+        if any(v is None or not math.isfinite(float(v)) for v in ours):
+            continue
+        a, b = np.asarray(ours, dtype=np.float64), np.asarray([p[pk] for _, p in pairs], dtype=np.float64)
+        if a.std() > 0 and b.std() > 0:
+            out[key] = float(np.corrcoef(a, b)[0, 1])
+    return out
+
+
+def _agreement_md(table: dict) -> list[str]:
+    ag = (table.get("paper") or {}).get("agreement")
+    if not ag or not any(ag.get(k) is not None for k, _pk, _l in AGREEMENT_METRICS):
+        return []
+    cells = [f"{label}: r = {ag[k]:.2f}" if ag.get(k) is not None else f"{label}: –" for k, _pk, label in AGREEMENT_METRICS]
+    return [f"Per-object agreement with the paper (Pearson r over the {ag['objects']} objects of Table I, protocol "
+            f"`simox`): " + "; ".join(cells) + ". Where a baseline (oracle, centroid, random) agrees about as well "
+            "as a learned method, a matching mean says more about the objects than about the method: compare the "
+            "`r vs paper` column of the leaderboard.", ""]
 
 
 def table_protocols(table: dict, meta: dict | None = None) -> list[str]:
@@ -454,6 +492,7 @@ def markdown(table: dict, *, title: str, meta: dict) -> str:
         "",
         FC_FOOTNOTE,
         "",
+        *_agreement_md(table),
         f"## Table I — protocol `{head}`",
         "",
         _md_table(header, rows),

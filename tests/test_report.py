@@ -300,3 +300,19 @@ def test_scene_picture_of_a_record():
     img = scene_image_from_record("armar3_right", size=64)(r)
     assert img.shape == (64, 64, 3) and img.dtype == np.uint8
     assert img.reshape(-1, 3).std(axis=0).max() > 5  # something was drawn, not a blank frame
+
+
+def test_paper_agreement_is_the_per_object_correlation():
+    """`r vs paper`: Pearson r of our per-object simox force closure with the paper's, recomputed here."""
+    from graspbench.report import PAPER_TABLE1, paper_agreement
+
+    names = list(PAPER_TABLE1)[:6]
+    rng = np.random.default_rng(0)
+    ours = rng.uniform(size=len(names))
+    rows = [{"object": n, "valid": 1.0, "protocols": {"simox": {"force_closure": float(v), "force_closure_valid": float(v),
+                                                               "quality": 0.1 * float(v)}}} for n, v in zip(names, ours)]
+    ag = paper_agreement(rows, ["simox"])
+    expect = np.corrcoef(ours, [PAPER_TABLE1[n]["force_closure"] for n in names])[0, 1]
+    assert ag["objects"] == 6 and ag["force_closure"] == pytest.approx(expect, abs=1e-12)
+    assert ag["valid"] is None  # constant: no correlation defined
+    assert paper_agreement(rows, ["classical"])["force_closure"] is None  # the paper's numbers are Simox's
