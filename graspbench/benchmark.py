@@ -2,8 +2,9 @@
 
 Per evaluation object o and sample k (k < `samples_per_object`):
 
-1. the view: a random object pose drawn and rendered exactly as in training (`graspbench.dataset.
-   sample_object_pose`, the task's [camera] and [dataset] settings, the same redraw rules) from the
+1. the view: a random object pose drawn and rendered by the function that draws training views
+   (`graspbench.views.draw_view`: the task's [camera] and [dataset] settings, the same redraw rules,
+   the `[dataset.noise]` model) from the
    stream `default_rng(SeedSequence(seed, spawn_key=(object_key(o), k, EVAL_STREAM)))` — a stream no
    training sample uses, on objects no training set contains;
 2. the method's grasp: Z-compensation (if the method wants it), `predict`, the shift added back,
@@ -126,22 +127,17 @@ class ObjectEvaluator:
         self.renderer.close()
 
     def view(self, k: int) -> tuple[np.ndarray, np.ndarray]:
-        """(T_cam_obj `(4, 4)`, depth `(H, W) float32`) of sample k, drawn as training samples are."""
-        from graspbench.dataset import DatasetError, border_touched, sample_object_pose
+        """(T_cam_obj `(4, 4)`, depth `(H, W) float32`, m) of sample k, drawn by the function that draws
+        training samples (`graspbench.views.draw_view`: the same redraw rules and `[dataset.noise]`)."""
+        from graspbench.dataset import DatasetError
+        from graspbench.views import draw_view
 
-        rng = view_rng(self.cfg.seed, self.name, k)
         c = self.sample_cfg
-        for _ in range(c.max_redraws):
-            T, _z = sample_object_pose(rng, self.geom, self.camera, c)
-            if T is None:
-                continue
-            depth = self.renderer.render(T)
-            mask = depth > 0
-            if int(mask.sum()) < c.min_pixels or border_touched(mask):
-                continue
-            return T, depth
-        raise DatasetError(f"{self.name}: evaluation sample {k}: no view in {c.max_redraws} draws; the object may "
-                           "be too large for the camera's field of view")
+        view, redraws = draw_view(view_rng(self.cfg.seed, self.name, k), self.geom, self.camera, c, self.renderer)
+        if view is None:
+            raise DatasetError(f"{self.name}: evaluation sample {k}: no view in {c.max_redraws} draws ({redraws}); the "
+                               "object may be too large for the camera's field of view")
+        return view.T_cam_obj, view.depth
 
     def depth(self, T_cam_obj) -> np.ndarray:
         return self.renderer.render(np.asarray(T_cam_obj, dtype=np.float64))

@@ -6,6 +6,7 @@ y down, z forward, m):
 1. its random stream: `sample_rng(seed, o, k)` = `default_rng(SeedSequence(seed, spawn_key=(object_key(o), k)))`,
    the k-th grandchild of `SeedSequence(seed)` — nothing else is drawn from, so a sample does not depend
    on which process made it, or in what order;
+2.–3. its view (`graspbench.views.draw_view`, the one function evaluation draws its views with too):
 2. the object pose T_cam_obj: a rotation uniform on SO(3) (a normalised 4-D Gaussian quaternion) about
    the centre of the mesh's bounding box; that centre at depth z uniform in
    [distance − distance_spread, distance + distance_spread] (0.42 ± 0.05 m: the paper's "distance
@@ -13,7 +14,7 @@ y down, z forward, m):
    the distance Z-compensation normalises to); lateral offset ("in_view", the default) uniform over the
    offsets that keep the projection of the whole mesh (its convex hull vertices, an exact test) at least
    `margin_px` inside the image — a draw where no offset fits is redrawn ("no_fit");
-3. the depth image (`graspbench.render.DepthRenderer`, optional noise); a draw whose image has fewer
+3. the depth image (`graspbench.render.DepthRenderer`, then `[dataset.noise]` when enabled); a draw whose image has fewer
    than `min_pixels` object pixels ("empty") or whose object touches the image border ("border") is
    redrawn and counted, never stored;
 4. every grasp of the object's database moved into the camera frame, T_cam_gcp_i = T_cam_obj · T_obj_gcp_i,
@@ -63,11 +64,12 @@ import numpy as np
 from graspbench import paths
 from graspbench.errors import GraspbenchError
 from graspbench.io import arrays_digest, atomic_write_bytes, atomic_write_json
-from graspbench.transforms import make_pose, matrix_from_quat_wxyz, matrix_to_rpy, rpy_to_matrix
+from graspbench.transforms import make_pose, matrix_to_rpy, rpy_to_matrix
+from graspbench.views import (REDRAW_REASONS, ObjectGeometry, border_touched, draw_view, lateral_interval,  # noqa: F401
+                              object_depth_mean, random_rotation, sample_object_pose)
 
 FORMAT_VERSION = 1
 DEPTH_UNIT = 1e-4  # m per uint16 step: 0.1 mm; storage rounds, so the stored depth is within 0.05 mm
-REDRAW_REASONS = ("no_fit", "empty", "border")
 MANIFEST = "manifest.json"
 _ZIP_TIME = (1980, 1, 1, 0, 0, 0)
 
@@ -133,87 +135,6 @@ def phi_pose(xyz=None, rpy=None) -> np.ndarray:
     return make_pose(rpy_to_matrix(DEFAULT_PHI_RPY if rpy is None else rpy), DEFAULT_PHI_XYZ if xyz is None else xyz)
 
 
-# ---------------------------------------------------------------------- object geometry and poses
-@dataclass(frozen=True)
-class ObjectGeometry:
-    """What pose sampling needs of an object. centre: `(3,) float64`, m, object frame (bounding-box
-    centre, the point rotations are about); hull: `(n, 3) float64`, m, convex-hull vertices of the visual
-    mesh relative to `centre`; radius: m, largest distance of a hull vertex from `centre`."""
-
-    name: str
-    vertices: np.ndarray
-    faces: np.ndarray
-    centre: np.ndarray
-    hull: np.ndarray
-    radius: float
-    mesh_sha256: str
-
-    @classmethod
-    def from_mesh(cls, name: str, vertices, faces) -> ObjectGeometry:
-        import trimesh
-
-        v = np.asarray(vertices, dtype=np.float64)
-        f = np.asarray(faces, dtype=np.int64)
-        centre = 0.5 * (v.min(axis=0) + v.max(axis=0))
-        hull = np.asarray(trimesh.Trimesh(v, f, process=False).convex_hull.vertices, dtype=np.float64) - centre
-        h = hashlib.sha256(np.ascontiguousarray(v).tobytes())
-        h.update(np.ascontiguousarray(f).tobytes())
-        return cls(name, v, f, centre, hull, float(np.linalg.norm(hull, axis=1).max()), h.hexdigest())
-
-    @classmethod
-    def load(cls, name: str) -> ObjectGeometry:
-        """The visual mesh of a registered object (no convex decomposition is needed)."""
-        from graspbench.objects.asset import build_mesh
-        from graspbench.objects.registry import find_spec
-
-        mesh, _ = build_mesh(find_spec(name))
-        return cls.from_mesh(name, mesh.vertices, mesh.faces)
-
-
-def random_rotation(rng: np.random.Generator) -> np.ndarray:
-    """`(3, 3) float64` rotation uniform on SO(3) (Haar): a normalised 4-D standard-normal quaternion."""
-    q = rng.standard_normal(4)
-    return matrix_from_quat_wxyz(q / np.linalg.norm(q))
-
-
-def lateral_interval(P: np.ndarray, z: float, camera, margin: float, axis: int) -> tuple[float, float]:
-    """Offsets t along camera `axis` (0 = x, 1 = y) that keep every point `P: (n, 3) float64, m` (relative
-    to the object centre, camera axes) projected at least `margin` px inside the image when the centre is
-    at (…, t, …, z). Exact for a pinhole: u = f·(P_x + t)/(P_z + z) + c is linear in t. Returns (lo, hi);
-    lo > hi when no offset fits."""
-    Z = P[:, 2] + z
-    if np.any(Z <= camera.near):
-        return 1.0, -1.0
-    size = camera.width if axis == 0 else camera.height
-    c = camera.cx if axis == 0 else camera.cy
-    f = camera.focal
-    lo = np.max((margin - c) * Z / f - P[:, axis])
-    hi = np.min((size - margin - c) * Z / f - P[:, axis])
-    return float(lo), float(hi)
-
-
-def sample_object_pose(rng: np.random.Generator, geom: ObjectGeometry, camera, cfg: SampleConfig) -> tuple[np.ndarray | None, float]:
-    """One draw of the object pose. Returns (T_cam_obj `(4, 4) float64` or None when no lateral offset
-    keeps the object in view, the centre's depth z in m). Draws exactly 4 + 1 + 2 numbers from `rng`."""
-    R = random_rotation(rng)
-    z = cfg.distance + cfg.distance_spread * (2.0 * rng.random() - 1.0)
-    u = rng.random(2)
-    P = geom.hull @ R.T
-    if cfg.lateral == "in_view":
-        t = np.zeros(2)
-        for axis in (0, 1):
-            lo, hi = lateral_interval(P, z, camera, cfg.margin_px, axis)
-            if lo > hi:
-                return None, z
-            t[axis] = lo + (hi - lo) * u[axis]
-    elif cfg.lateral == "box":
-        t = cfg.lateral_max * (2.0 * u - 1.0)
-    else:  # centred
-        t = np.zeros(2)
-    centre_cam = np.array([t[0], t[1], z])
-    return make_pose(R, centre_cam - R @ geom.centre), z
-
-
 # ---------------------------------------------------------------------- grasp selection
 def rotation_angles(R, R_ref) -> np.ndarray:
     """`R: (N, 3, 3)`, `R_ref: (3, 3)` → `(N,) float64` angle (rad, in [0, π]) of each R_refᵀ·R_i
@@ -268,11 +189,6 @@ class Sample:
     redraws: dict[str, int]
 
 
-def border_touched(mask: np.ndarray) -> bool:
-    """Whether a `(H, W) bool` mask has a pixel in the first/last row or column."""
-    return bool(mask[0].any() or mask[-1].any() or mask[:, 0].any() or mask[:, -1].any())
-
-
 class ObjectSampler:
     """Makes the samples of one object: its geometry, its grasps (`grasps: (N, 4, 4) float64`, GCP poses
     in the object frame), a camera and a `DepthRenderer` (built here unless given; one per process)."""
@@ -290,36 +206,23 @@ class ObjectSampler:
         self.renderer.close()
 
     def sample(self, k: int) -> Sample:
-        """Sample `k` (deterministic in (cfg.seed, object, k)). Raises DatasetError after `max_redraws`
-        rejected draws, RenderError on NaN depth."""
+        """Sample `k` (deterministic in (cfg.seed, object, k)): its view (`graspbench.views.draw_view`,
+        the same function evaluation draws with), then the label. Raises DatasetError after
+        `max_redraws` rejected draws, RenderError on NaN depth."""
         cfg = self.cfg
         rng = sample_rng(cfg.seed, self.geom.name, k)
-        redraws = dict.fromkeys(REDRAW_REASONS, 0)
-        for _ in range(cfg.max_redraws):
-            T, z = sample_object_pose(rng, self.geom, self.camera, cfg)
-            if T is None:
-                redraws["no_fit"] += 1
-                continue
-            depth = self.renderer.render(T)
-            if cfg.noise is not None and cfg.noise.enabled:
-                depth = cfg.noise.apply(depth, rng)
-            mask = depth > 0
-            n = int(mask.sum())
-            if n < cfg.min_pixels:
-                redraws["empty"] += 1
-                continue
-            if border_touched(mask):
-                redraws["border"] += 1
-                continue
-            T_cam_gcp = np.matmul(T, self.grasps)
-            i, pen = select_grasp(T_cam_gcp, cfg.phi, cfg.theta, cfg.omega)
-            return Sample(self.geom.name, int(k), depth, T, T_cam_gcp[i], label_of(T_cam_gcp[i]), i, pen, float(z), n,
-                          redraws)
-        raise DatasetError(
-            f"{self.geom.name}: sample {k}: no valid view in {cfg.max_redraws} draws ({redraws}); "
-            f"the object (radius {self.geom.radius * 1000:.0f} mm about its centre) may be too large for the "
-            f"camera's {math.degrees(self.camera.fovy):.0f}° field of view at {cfg.distance:.2f} m, or lateral/min_pixels "
-            "settings reject every view")
+        view, redraws = draw_view(rng, self.geom, self.camera, cfg, self.renderer)
+        if view is None:
+            raise DatasetError(
+                f"{self.geom.name}: sample {k}: no valid view in {cfg.max_redraws} draws ({redraws}); "
+                f"the object (radius {self.geom.radius * 1000:.0f} mm about its centre) may be too large for the "
+                f"camera's {math.degrees(self.camera.fovy):.0f}° field of view at {cfg.distance:.2f} m, or lateral/min_pixels "
+                "settings reject every view")
+        T = view.T_cam_obj
+        T_cam_gcp = np.matmul(T, self.grasps)
+        i, pen = select_grasp(T_cam_gcp, cfg.phi, cfg.theta, cfg.omega)
+        return Sample(self.geom.name, int(k), view.depth, T, T_cam_gcp[i], label_of(T_cam_gcp[i]), i, pen, view.z,
+                      view.object_pixels, view.redraws)
 
 
 # ---------------------------------------------------------------------- shard encoding

@@ -207,12 +207,21 @@ def hand_hash(hand) -> str:
     return h.hexdigest()[:16]
 
 
+#: What grasp quality is computed on (recorded in every grasp database; a database scored on another
+#: basis is not resumed): "surface" = the object's repaired surface mesh (docs/quality.md). Databases
+#: without the field were scored on the convex hulls ("hulls").
+QUALITY_MESH = "surface"
+
+
 def scorer_for(asset, protocol: str = "simox"):
-    """The `GraspScorer` of an object: its collision hulls (what the contacts lie on) and its volume
-    centre of mass."""
+    """The `GraspScorer` of an object. The contacts come from MuJoCo on the collision hulls; the
+    per-object constants they are scored against — Simox's object wrench space, centre and L, the
+    classical epsilon's torque reference — come from the repaired surface mesh
+    (`asset.surface_vertices/faces`, `asset.quality_reference`), so a grasp's quality does not depend
+    on the convex decomposition (QUALITY_MESH)."""
     from graspbench.evaluation import GraspScorer
 
-    return GraspScorer(protocol, asset.collision_vertices, asset.collision_faces, asset.center_of_mass)
+    return GraspScorer(protocol, asset.surface_vertices, asset.surface_faces, asset.quality_reference)
 
 
 # ---------------------------------------------------------------------- one attempt
@@ -592,6 +601,9 @@ class _ObjectState:
         m = db.meta
         if m.get("hand") != self.hand or m.get("object") != self.name:
             return f"it holds {m.get('object')!r} for hand {m.get('hand')!r}"
+        if m.get("quality_mesh", "hulls") != QUALITY_MESH:
+            return (f"its qualities were computed on the {m.get('quality_mesh', 'hulls')!r} mesh, this graspbench "
+                    f"computes them on the {QUALITY_MESH!r} mesh")
         if int(m.get("seed", -1)) != self.seed:
             return f"it was planned with seed {m.get('seed')}, this run uses {self.seed}"
         try:
@@ -686,6 +698,7 @@ class _ObjectState:
             "link_names": list(link_names), "joint_names": list(joint_names),
             "mesh_hash": self.info.mesh_hash if self.info else (self.existing.meta.get("mesh_hash") if self.existing else None),
             "hand_hash": self.info.hand_hash if self.info else (self.existing.meta.get("hand_hash") if self.existing else None),
+            "quality_mesh": QUALITY_MESH,
             "extents": list(self.info.extents) if self.info else None,
             "attempts_done": self.attempts_done, "outcomes": dict(self.outcomes), "seconds": self.seconds,
             "cpu_seconds": self.cpu_seconds,

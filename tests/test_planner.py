@@ -254,6 +254,22 @@ def test_another_seed_or_config_is_refused_without_force(assets, data):
     assert r.status == "complete" and read_db(db_path(HAND, "cube")).meta["seed"] == 1
 
 
+def test_a_database_scored_on_the_hulls_is_refused_without_force(assets, data):
+    """Databases written before quality moved to the surface mesh carry no quality_mesh: not resumed."""
+    from graspbench.grasp_db import write_db
+
+    cfg = get_config("default", grasps=4)
+    plan_objects(["cube"], hand=HAND, config=cfg, seed=0, workers=1, force=True)
+    db = read_db(db_path(HAND, "cube"))
+    assert db.meta["quality_mesh"] == "surface"
+    del db.meta["quality_mesh"]
+    write_db(db, db_path(HAND, "cube"))
+    with pytest.raises(GraspDatabaseError, match="'hulls' mesh.*'surface' mesh.*--force"):
+        plan_objects(["cube"], hand=HAND, config=cfg.with_(grasps=6), seed=0, workers=1)
+    [r] = plan_objects(["cube"], hand=HAND, config=cfg, seed=0, workers=1, force=True)
+    assert r.status == "complete" and read_db(db_path(HAND, "cube")).meta["quality_mesh"] == "surface"
+
+
 def test_a_changed_mesh_is_refused_without_force(assets, data):
     folder = assets / "objects" / "box_changing"
     folder.mkdir()

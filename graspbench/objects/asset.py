@@ -148,6 +148,29 @@ class ObjectAsset:
         return self._collision[1]
 
     @property
+    def surface_vertices(self) -> np.ndarray:
+        """(V, 3) float64, m, object frame: vertices of the object's repaired surface (visual) mesh —
+        what grasp quality is computed on (the object wrench space, Simox's centre and L), so that it
+        does not depend on the convex decomposition."""
+        return np.asarray(self.mesh.vertices, dtype=np.float64)
+
+    @property
+    def surface_faces(self) -> np.ndarray:
+        """(F, 3) int64: outward triangles of the repaired surface mesh, indexing `surface_vertices`."""
+        return np.asarray(self.mesh.faces, dtype=np.int64)
+
+    @property
+    def quality_reference(self) -> np.ndarray:
+        """(3,) float64, m, object frame: the torque reference of the classical epsilon — the volume
+        centroid of the watertight surface mesh (`center_of_mass`), or, for an open mesh (whose mass
+        properties come from the hulls), the area-weighted centroid of its triangles: never the hulls."""
+        if self.mass_properties.basis == "mesh":
+            return np.asarray(self.center_of_mass, dtype=np.float64)
+        tri = self.surface_vertices[self.surface_faces]
+        area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+        return (tri.mean(axis=1) * area[:, None]).sum(axis=0) / area.sum()
+
+    @property
     def collision_vertex_mean(self) -> np.ndarray:
         """(3,) float64, m, object frame: mean of the collision vertices (Simox's "centre of mass")."""
         return self.collision_vertices.mean(axis=0)
