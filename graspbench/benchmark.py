@@ -292,16 +292,23 @@ def evaluate_chunk(job: dict[str, Any]) -> dict[str, Any]:
     views = [ev.view(k) for k in ks]
     method = ctx.method
     predictions: list[Any] = [None] * len(ks)
+    batch_error = None
     if not isinstance(method, GroundTruthMethod) and type(method).predict_batch is not _base_predict_batch():
-        # one batched forward pass (the DCNN); a failure falls back to one call per image
+        # one batched forward pass (the DCNN); a failure falls back to one call per image, and is
+        # recorded in the chunk (the run says it once and counts it in provenance.json)
         try:
             use_z = wants_z_compensation(method, ctx.exec_cfg)
             images = np.stack([z_compensate(d, ctx.exec_cfg.distance)[0] if use_z else d for _, d in views])
             out = np.asarray(method.predict_batch(images, ctx.camera))
             if out.shape == (len(ks), 4, 4):
                 predictions = list(out)
-        except Exception:
+            else:
+                batch_error = f"returned an array of shape {out.shape}, expected {(len(ks), 4, 4)}"
+        except Exception as exc:  # noqa: BLE001 - the method's fault; per-image calls give each sample its own
+            batch_error = f"raised {type(exc).__name__}: {exc}"[:500]
+        if batch_error is not None:
             predictions = [None] * len(ks)
+            batch_error = f"{type(method).__name__}.predict_batch {batch_error}"
     records = []
     notify = _WORKER.get("notify")
     for k, (T_cam_obj, depth), pred in zip(ks, views, predictions):
@@ -313,7 +320,8 @@ def evaluate_chunk(job: dict[str, Any]) -> dict[str, Any]:
         if notify is not None:
             notify(1)
     return {"format_version": FORMAT_VERSION, "key": job["run_key"], "object": job["object"], "start": job["start"],
-            "stop": job["stop"], "records": records, "seconds": round(time.perf_counter() - t0, 3)}
+            "stop": job["stop"], "records": records, "seconds": round(time.perf_counter() - t0, 3),
+            "predict_batch_error": batch_error}
 
 
 def _base_predict_batch():
@@ -503,9 +511,18 @@ def _evaluate_locked(task, method_spec, method, cfg, key, fp, folder, work, work
              "method": method_spec, "object": o, "start": s, "stop": e}
             for o, s, e in todo]
 
+    said: list[str] = []
+
     def finished(c: dict[str, Any]) -> None:
         atomic_write_json(chunk_path(work, c["object"], c["start"]), c)
         chunks[(c["object"], c["start"])] = c
+        if c.get("predict_batch_error") and not said:  # once per run: the count is in provenance.json
+            said.append(c["predict_batch_error"])
+            import warnings
+
+            warnings.warn(f"method {method_spec!r}: {c['predict_batch_error']} (chunk {c['object']} {c['start']}…"
+                          f"{c['stop'] - 1}); falling back to one predict call per image for every chunk where it "
+                          "fails (counted in provenance.json: predict_batch_failures)", RuntimeWarning, stacklevel=2)
         emit("chunk", c["object"])
 
     emit("start")
@@ -546,6 +563,10 @@ def _evaluate_locked(task, method_spec, method, cfg, key, fp, folder, work, work
         "protocol": cfg.protocol, "execution": task.config.get("execution") or {},
         "commit": git_commit(), "versions": versions(),
         "command": command or f"python -m graspbench run --task {task.name} --method {method_spec}",
+        "predict_batch_failures": sum(1 for c in chunks.values() if c.get("predict_batch_error")),
+        "predict_batch_error": next((c["predict_batch_error"] for c in chunks.values() if c.get("predict_batch_error")),
+                                    None),
+        "chunks": len(chunks),
         "seconds": round(compute, 1), "wall_seconds_this_run": round(time.perf_counter() - t0, 1),
         "workers": workers, "backend": be.name if be is not None else "local",
         "machine": {"cpus": os.cpu_count(), "platform": platform.platform()},

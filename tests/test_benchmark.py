@@ -136,6 +136,21 @@ class InsideObject(GroundTruthMethod):
         return make_pose(np.eye(3), centre_in_camera(object_name, T_cam_obj))
 
 
+class BatchRaises(GraspMethod):
+    """predict works (the oracle-free centroid grasp); predict_batch raises."""
+
+    name = "batch-raises"
+    z_compensation = False
+
+    def predict(self, depth, camera=None):
+        from graspbench.methods.baselines import CentroidMethod
+
+        return CentroidMethod().predict(depth, camera)
+
+    def predict_batch(self, depths, cameras=None):
+        raise ValueError("batch boom")
+
+
 # ---------------------------------------------------------------------- failures
 @pytest.mark.parametrize("method, why", [
     (Raising(), "the method raised RuntimeError: boom from the method"),
@@ -399,3 +414,20 @@ def test_two_worker_processes_give_the_records_of_one(task, tmp_path, monkeypatc
         evaluate(task, "centroid", workers=workers, write_results=False)
         out.append([{k: r[k] for k in keys} for r in records(task, "centroid")])
     assert len(out[0]) == 2 and out[0] == out[1]
+
+
+def test_a_failing_predict_batch_is_said_once_counted_and_falls_back_to_predict(task, fresh):
+    import warnings
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        res = evaluate(task, "batch-raises", workers=1, method=BatchRaises())
+    said = [w for w in caught if "predict_batch" in str(w.message)]
+    assert len(said) == 1  # 2 chunks failed, said once
+    assert "BatchRaises.predict_batch raised ValueError: batch boom" in str(said[0].message)
+    assert res.provenance["predict_batch_failures"] == 2 == res.provenance["chunks"]
+    assert "batch boom" in res.provenance["predict_batch_error"]
+    prov = json.loads((res.folder / "provenance.json").read_text())
+    assert prov["predict_batch_failures"] == 2
+    recs = records(task, "batch-raises")
+    assert [r["status"] for r in recs] == ["ok", "ok"]  # the per-image fallback gave every sample its grasp
