@@ -186,6 +186,14 @@ def wants_z_compensation(method, exec_cfg) -> bool:
     return bool(exec_cfg.z_compensation and getattr(method, "z_compensation", True))
 
 
+def z_target(method, exec_cfg) -> float:
+    """The depth (m) Z-compensation shifts the object pixels' mean to: the method's training depth (a
+    DCNN's: the mean object-pixel depth of its training images, `graspbench.training_depth`), else the
+    task's `[execution] distance` (default `[dataset] distance`)."""
+    t = getattr(method, "training_depth", None)
+    return float(t) if t is not None else float(exec_cfg.distance)
+
+
 def run_method(method, depth, camera, exec_cfg, polytopes, truth: tuple[str, np.ndarray] | None = None,
                prediction=None):
     """Z-compensation → method → shift back → AVPP for one image. `prediction`: a pose already
@@ -200,7 +208,7 @@ def run_method(method, depth, camera, exec_cfg, polytopes, truth: tuple[str, np.
         use_z = wants_z_compensation(method, exec_cfg)
         image = depth
         if use_z:
-            image, shift = z_compensate(depth, exec_cfg.distance)
+            image, shift = z_compensate(depth, z_target(method, exec_cfg))
         if prediction is None:
             if isinstance(method, GroundTruthMethod):
                 prediction = method.predict_with_truth(image, camera, truth[0], truth[1])
@@ -298,7 +306,8 @@ def evaluate_chunk(job: dict[str, Any]) -> dict[str, Any]:
         # recorded in the chunk (the run says it once and counts it in provenance.json)
         try:
             use_z = wants_z_compensation(method, ctx.exec_cfg)
-            images = np.stack([z_compensate(d, ctx.exec_cfg.distance)[0] if use_z else d for _, d in views])
+            target = z_target(method, ctx.exec_cfg)
+            images = np.stack([z_compensate(d, target)[0] if use_z else d for _, d in views])
             out = np.asarray(method.predict_batch(images, ctx.camera))
             if out.shape == (len(ks), 4, 4):
                 predictions = list(out)
@@ -381,9 +390,59 @@ def method_fingerprint(method) -> str:
     return hashlib.sha256(json.dumps(desc, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 
-def evaluation_key(task, method_spec: str, fingerprint: str) -> str:
+#: The modules (paths relative to the package) whose code computes a chunk's records: drawing the
+#: view, the hand and object models, closing, contacts, scoring, Z-compensation and AVPP. Their source
+#: text is part of every evaluation key (`code_version`), with the scoring functions of this module
+#: (CHUNK_FUNCTIONS) and the source of the method's classes.
+CODE_MODULES = ("views.py", "render.py", "transforms.py", "evaluation.py", "execution.py", "planner.py",
+                "sim/*.py", "quality/*.py", "hands/spec.py", "hands/urdf.py", "objects/asset.py",
+                "objects/decompose.py", "objects/mesh.py", "objects/mjcf.py", "objects/procedural.py",
+                "objects/spec.py", "objects/ycb.py")
+CHUNK_FUNCTIONS = ("view_rng", "robustness_seed", "ObjectEvaluator", "wants_z_compensation", "z_target",
+                   "run_method", "evaluate_chunk")
+#: The DCNN's inference code (graspbench.methods.dcnn loads it), hashed with its method.
+DCNN_MODULES = ("model/config.py", "model/dcnn.py", "model/infer.py", "model/checkpoint.py")
+
+
+def _read_source(path: Path) -> bytes:
+    """The bytes of one source file hashed into the code version (tests monkeypatch it)."""
+    return path.read_bytes()
+
+
+def code_version(method=None) -> str:
+    """SHA-256 (hex, 16 digits) over the source of everything that computes a chunk's records:
+    CODE_MODULES, the CHUNK_FUNCTIONS of this module, and the method's code (the source files of the
+    classes it is made of below `GraspMethod`, the DCNN's inference modules). Editing any of them
+    changes every evaluation key, so chunks computed by other code are recomputed."""
+    import inspect
+
+    pkg = Path(__file__).resolve().parent
+    files: list[Path] = []
+    for pattern in CODE_MODULES + (DCNN_MODULES if method is not None and hasattr(method, "predictor") else ()):
+        files += sorted(pkg.glob(pattern))
+    for cls in type(method).__mro__ if method is not None else ():
+        if cls.__module__ in ("builtins", "abc"):
+            continue
+        try:
+            files.append(Path(inspect.getsourcefile(cls)).resolve())
+        except (TypeError, OSError):  # defined interactively: its name and module stand for it
+            pass
+    h = hashlib.sha256()
+    for f in dict.fromkeys(files):
+        h.update(str(f.relative_to(pkg) if f.is_relative_to(pkg) else f.name).encode())
+        h.update(_read_source(f))
+    module = globals()
+    for name in CHUNK_FUNCTIONS:
+        h.update(inspect.getsource(module[name]).encode())
+    if method is not None:
+        h.update(f"{type(method).__module__}.{type(method).__qualname__}".encode())
+    return h.hexdigest()[:16]
+
+
+def evaluation_key(task, method_spec: str, fingerprint: str, code: str | None = None) -> str:
     """What a chunk's records depend on: the task sections the protocol reads, the method, its
-    fingerprint. Chunks written under another key are recomputed."""
+    fingerprint, and the code that computes them (`code_version`). Chunks written under another key
+    are recomputed."""
     from graspbench.tasks import canonical_json
 
     c = task.config
@@ -391,7 +450,7 @@ def evaluation_key(task, method_spec: str, fingerprint: str) -> str:
             "planner": c["planner"], "evaluation": {k: v for k, v in (c.get("evaluation") or {}).items()
                                                     if k not in ("bootstrap", "examples", "chunk_size")},
             "execution": c.get("execution") or {}, "method": method_spec, "fingerprint": fingerprint,
-            "format": FORMAT_VERSION}
+            "format": FORMAT_VERSION, "code": code or code_version()}
     return hashlib.sha256(canonical_json(part).encode()).hexdigest()[:24]
 
 
@@ -461,7 +520,8 @@ def evaluate(task, method_spec: str = "dcnn", *, workers: int | None = None, met
     slug = method_slug(method_spec)
     method = method or load_method(method_spec, task)
     fp = method_fingerprint(method)
-    key = evaluation_key(task, method_spec, fp)
+    code = code_version(method)
+    key = evaluation_key(task, method_spec, fp, code)
     folder = results_folder(task.name, slug)
     work = work_dir(task.name, slug)
     workers = max(1, int(workers)) if workers is not None else max(1, min(os.cpu_count() or 1, 8))
@@ -559,8 +619,13 @@ def _evaluate_locked(task, method_spec, method, cfg, key, fp, folder, work, work
     meta = {
         "task": task.name, "task_file": _rel(task.path), "task_hash": task.hash, "method": method_spec,
         "method_description": _portable(method.describe()), "method_fingerprint": fp, "evaluation_key": key,
+        "code_version": code_version(method),
         "samples_per_object": cfg.samples_per_object, "perturbations": cfg.perturbations, "seed": cfg.seed,
         "protocol": cfg.protocol, "execution": task.config.get("execution") or {},
+        "z_compensation": {"on": wants_z_compensation(method, _exec_config(task)),
+                           "target_m": z_target(method, _exec_config(task)),
+                           "from": "the method's training depth" if getattr(method, "training_depth", None) is not None
+                           else "[execution] distance"},
         "commit": git_commit(), "versions": versions(),
         "command": command or f"python -m graspbench run --task {task.name} --method {method_spec}",
         "predict_batch_failures": sum(1 for c in chunks.values() if c.get("predict_batch_error")),
@@ -574,6 +639,12 @@ def _evaluate_locked(task, method_spec, method, cfg, key, fp, folder, work, work
     }
     files = write_results_folder(folder, records, objects, cfg, meta, task)
     return EvalResult(folder, files.pop("_table"), files, state["new"], kept, time.perf_counter() - t0, meta)
+
+
+def _exec_config(task):
+    from graspbench.execution import ExecutionConfig
+
+    return ExecutionConfig.from_section(task.config.get("execution"), task.config["dataset"]["distance"])
 
 
 def _portable(desc: dict[str, Any]) -> dict[str, Any]:

@@ -24,7 +24,9 @@ y down, z forward, m):
 On disk (`data_dir()/datasets/<task>-<dataset hash[:12]>/`, see docs/dataset.md):
 
     manifest.json                      format, task and dataset hashes, config, camera, grasp databases,
-                                       per-object counts, one entry per shard (file, samples, sha256, redraws)
+                                       per-object counts, one entry per shard (file, samples, sha256, redraws,
+                                       object_depth sums), "object_depth": the images' mean object-pixel depth
+                                       and its spread (graspbench.training_depth; Z-compensation's target)
     shards/<object>-<index:04d>.npz    samples [index·shard_size, (index+1)·shard_size) of one object
 
 A shard is a deterministic function of (dataset config, object, shard index): byte-identical for any
@@ -65,8 +67,9 @@ from graspbench import paths
 from graspbench.errors import GraspbenchError
 from graspbench.io import arrays_digest, atomic_write_bytes, atomic_write_json
 from graspbench.transforms import make_pose, matrix_to_rpy, rpy_to_matrix
-from graspbench.views import (REDRAW_REASONS, ObjectGeometry, border_touched, draw_view, lateral_interval,  # noqa: F401
-                              object_depth_mean, random_rotation, sample_object_pose)
+from graspbench.views import (REDRAW_REASONS, ObjectGeometry, add_depth_sums, border_touched,  # noqa: F401
+                              depth_sums, depth_summary, draw_view, lateral_interval, object_depth_mean,
+                              random_rotation, sample_object_pose)
 
 FORMAT_VERSION = 1
 DEPTH_UNIT = 1e-4  # m per uint16 step: 0.1 mm; storage rounds, so the stored depth is within 0.05 mm
@@ -405,6 +408,7 @@ def generate_shard(job: dict[str, Any]) -> dict[str, Any]:
         "payload_sha256": str(A["payload_sha256"]),
         "bytes": len(data),
         "redraws": {r: int(v) for r, v in zip(REDRAW_REASONS, redraws)},
+        "object_depth": depth_sums(A["depth"], DEPTH_UNIT),
         "seconds": round(time.perf_counter() - t0, 3),
         "data": data,
     }
@@ -592,6 +596,11 @@ def _finish_counts(m: dict[str, Any]) -> None:
     m["counts"] = {"samples": sum(per_obj.values()), "shards": len(m["shards"]), "per_object": per_obj,
                    "bytes": sum(s["bytes"] for s in m["shards"])}
     m["redraws"] = red
+    parts = [s.get("object_depth") for s in m["shards"]]
+    m["object_depth"] = (depth_summary(add_depth_sums(parts), {
+        "kind": "dataset manifest", "task": m.get("task"), "dataset_hash": m.get("dataset_hash"),
+        "shards": len(parts), "note": "from the stored images (uint16, 0.1 mm), all shards (training and validation "
+                                      "split)"}) if parts and all(parts) else None)
 
 
 def _shard_plan(task) -> list[tuple[str, int, int, int]]:
@@ -672,6 +681,9 @@ def _build_locked(task, folder: Path, workers: int, progress, plan_missing: bool
         e = kept_entries.get((o, i))
         if p.is_file():
             if e and e["samples"] == stop - start and e.get("sha256") == file_sha256(p):
+                if "object_depth" not in e:  # a shard from before the manifest recorded its images' depth
+                    e = {**e, "object_depth": depth_sums(read_shard(p, keys=("depth",), verify=False)["depth"],
+                                                         DEPTH_UNIT)}
                 entries[(o, i)] = e
                 continue
             try:  # on disk, not (or differently) in the manifest: adopt it if it is whole and is this shard
@@ -683,7 +695,7 @@ def _build_locked(task, folder: Path, workers: int, progress, plan_missing: bool
                     entries[(o, i)] = {
                         "file": f"shards/{p.name}", "object": o, "index": i, "start": start, "samples": stop - start,
                         "sha256": hashlib.sha256(data).hexdigest(), "payload_sha256": str(A["payload_sha256"]),
-                        "bytes": len(data), "seconds": None,
+                        "bytes": len(data), "seconds": None, "object_depth": depth_sums(A["depth"], DEPTH_UNIT),
                         "redraws": {r: int(v) for r, v in zip(REDRAW_REASONS, A["redraws"].sum(axis=0))}}
                     continue
             except DatasetError:

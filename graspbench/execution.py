@@ -4,7 +4,9 @@ Both wrap *any* grasp method (`graspbench.methods.GraspMethod`), which is why th
 in the DCNN:
 
 * **Z-compensation** shifts the object's pixels by one subtraction so that their mean depth is the
-  training distance (0.42 m), runs the method on the shifted image and adds the same shift back onto
+  mean object-pixel depth of the method's training images (a DCNN's model folder carries it,
+  `graspbench.training_depth`; 0.386 m for the shipped table1-cpu — not the 0.42 m of the object's
+  bounding-box centre), runs the method on the shifted image and adds the same shift back onto
   the predicted grasp's z (camera frame). Background pixels (0) stay 0. It is a depth shift, not a
   re-projection: the object keeps its size in pixels, as in the paper.
 * **AVPP** (approach vector post-processing) places the open hand at the predicted GCP pose and tests
@@ -52,8 +54,9 @@ class ExecutionError(GraspbenchError, ValueError):
 class ExecutionConfig:
     """The `[execution]` section of a task. Lengths m.
 
-    z_compensation: shift depth to `distance` before the method (methods may opt out, see
-    `GraspMethod.z_compensation`); avpp: run AVPP; step: AVPP's back-off step; max_distance: how far
+    z_compensation: shift depth before the method (methods may opt out, see
+    `GraspMethod.z_compensation`) to the method's training depth (`GraspMethod.training_depth`, a
+    DCNN's model folder) or, for a method without one, to `distance`; avpp: run AVPP; step: AVPP's back-off step; max_distance: how far
     AVPP may move the hand before it gives up; point_size: half-size of a depth pixel's cube in pixel
     footprints (0.5 = the pixel's own footprint)."""
 

@@ -171,11 +171,34 @@ def run_available_stages(task: str = "table1", method: str = "dcnn", workers: in
 
     t0 = time.perf_counter()
     spec = load_task(task)
+    _log(f"checks: {preflight(spec, method)}")
     be = make_backend(backend, workers, address)
     if be.name != "local":
         be.start()  # Ray: connect (or start a local cluster) once, before any stage writes
     with be:
         return _run_stages(spec, method, workers, command, be, t0)
+
+
+def preflight(task, method: str) -> str:
+    """What `run` checks before any stage starts, each failure a named error in seconds: the task's
+    [evaluation] and [execution] sections, the hand, every object the run needs (its object.toml;
+    loading the task already resolved the names), the method spec (a plug-in imported and built) and
+    the DCNN checkpoint (config, parameters, training depth). Returns one line of what was checked."""
+    from graspbench.benchmark import EvaluationConfig
+    from graspbench.execution import ExecutionConfig
+    from graspbench.hands import load_hand
+    from graspbench.methods.registry import check_method
+    from graspbench.objects.registry import find_spec
+
+    cfg = task.config
+    EvaluationConfig.from_section(cfg.get("evaluation"), f"{task.path}: [evaluation]")
+    ExecutionConfig.from_section(cfg.get("execution"), cfg["dataset"]["distance"])
+    hand = load_hand(cfg["hand"])
+    objects = list(dict.fromkeys(list(cfg["objects"]["eval"]) + list(cfg["objects"]["train"])))
+    for name in objects:
+        find_spec(name)
+    return (f"task {task.name} ok; hand {hand.name} ({len(hand.joints)} joints); {len(objects)} objects; "
+            f"method {check_method(method, task)}")
 
 
 def _run_stages(spec, method: str, workers: int | None, command: str | None, be, t0: float) -> int:

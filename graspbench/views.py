@@ -25,14 +25,22 @@ stream gives the same pose and the same (noisy) image in training and in evaluat
 from __future__ import annotations
 
 import hashlib
+import math
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
+from graspbench.errors import GraspbenchError
 from graspbench.transforms import make_pose, matrix_from_quat_wxyz
 
 REDRAW_REASONS = ("no_fit", "empty", "border")
+DEPTH_DEFINITION = ("mean over the images of each image's mean object-pixel depth (m, along the optical axis); "
+                    "std_m: their standard deviation; pixel_mean_m: the mean over all object pixels")
+
+
+class DepthStatError(GraspbenchError, ValueError):
+    """An object-depth statistic that cannot be computed or read (graspbench.training_depth)."""
 
 
 # ---------------------------------------------------------------------- object geometry and poses
@@ -174,3 +182,38 @@ def object_depth_mean(depth) -> float:
     d = np.asarray(depth)
     v = d[d > 0]
     return float(np.mean(v, dtype=np.float64)) if v.size else float("nan")
+
+
+# ---------------------------------------------------------------------- the object depth of many views
+def depth_sums(depths, unit: float = 1.0) -> dict[str, float]:
+    """Additive sums of a stack of images `(n, H, W)` (depth in m, or integers in units of `unit` m, e.g.
+    a shard's uint16 at DEPTH_UNIT; 0 = background): images, Σ per-image mean (m), Σ per-image mean² (m²),
+    object pixels, Σ pixel depth (m). Images without object pixels are skipped."""
+    d = np.asarray(depths)
+    d = d.reshape(-1, d.shape[-2] * d.shape[-1])
+    pixels = np.count_nonzero(d, axis=1)
+    exact = np.issubdtype(d.dtype, np.integer)
+    sums = d.sum(axis=1, dtype=np.int64 if exact else np.float64).astype(np.float64) * float(unit)
+    keep = pixels > 0
+    means = sums[keep] / pixels[keep]
+    return {"images": int(keep.sum()), "sum": float(means.sum()), "sum_sq": float((means ** 2).sum()),
+            "pixels": int(pixels.sum()), "pixel_sum": float(sums.sum())}
+
+
+def add_depth_sums(parts) -> dict[str, float]:
+    out = {"images": 0, "sum": 0.0, "sum_sq": 0.0, "pixels": 0, "pixel_sum": 0.0}
+    for p in parts:
+        for k in out:
+            out[k] += p[k]
+    return out
+
+
+def depth_summary(sums: dict[str, float], source: dict[str, Any]) -> dict[str, Any]:
+    """The statistic (what `training_depth.json` and a manifest's "object_depth" hold) from sums."""
+    n = sums["images"]
+    if n == 0:
+        raise DepthStatError("no image with object pixels: no training depth")
+    mean = sums["sum"] / n
+    var = max(sums["sum_sq"] / n - mean * mean, 0.0)
+    return {"mean_m": mean, "std_m": math.sqrt(var), "images": int(n),
+            "pixel_mean_m": sums["pixel_sum"] / sums["pixels"], "definition": DEPTH_DEFINITION, "source": source}

@@ -257,6 +257,35 @@ def test_an_interrupted_run_resumes_to_the_same_records(task, tmp_path, monkeypa
     assert len({json.dumps(r["T_cam_obj"]) for r in straight}) == 3
 
 
+@pytest.mark.parametrize("changed", ["quality/closure.py", "sim/closing.py", "execution.py", "methods/baselines.py"])
+def test_a_chunk_computed_by_other_code_is_recomputed(task, fresh, monkeypatch, changed):
+    """The evaluation key holds a hash over the closing/scoring code: editing one of those sources
+    (here: its bytes as hashed, with a comment added) invalidates every chunk."""
+    from graspbench import benchmark, paths
+
+    t = task.with_overrides(evaluation={"samples_per_object": 1, "perturbations": 0})
+    first = evaluate(t, "centroid", workers=1, write_results=False)
+    again = evaluate(t, "centroid", workers=1, write_results=False)
+    assert first.new_samples == 1 and again.new_samples == 0 and again.kept_samples == 1
+    before = benchmark.code_version(load_method("centroid", t))
+    target = (paths.REPO_ROOT / "graspbench" / changed).resolve()
+    real = benchmark._read_source
+    monkeypatch.setattr(benchmark, "_read_source", lambda p: real(p) + (b"\n# edited\n" if p.resolve() == target else b""))
+    assert benchmark.code_version(load_method("centroid", t)) != before
+    edited = evaluate(t, "centroid", workers=1, write_results=False)
+    assert edited.new_samples == 1 and edited.kept_samples == 0
+
+
+def test_the_code_version_ignores_code_that_does_not_compute_records(task, monkeypatch):
+    from graspbench import benchmark, paths
+
+    before = benchmark.code_version(load_method("centroid", task))
+    real = benchmark._read_source
+    report = (paths.REPO_ROOT / "graspbench" / "report.py").resolve()
+    monkeypatch.setattr(benchmark, "_read_source", lambda p: real(p) + (b"# x" if p.resolve() == report else b""))
+    assert benchmark.code_version(load_method("centroid", task)) == before
+
+
 def test_a_chunk_of_another_configuration_is_recomputed(task, fresh):
     t = task.with_overrides(evaluation={"samples_per_object": 1, "perturbations": 0})
     evaluate(t, "centroid", workers=1, write_results=False)
@@ -431,3 +460,60 @@ def test_a_failing_predict_batch_is_said_once_counted_and_falls_back_to_predict(
     assert prov["predict_batch_failures"] == 2
     recs = records(task, "batch-raises")
     assert [r["status"] for r in recs] == ["ok", "ok"]  # the per-image fallback gave every sample its grasp
+
+
+# ---------------------------------------------------------------------- fail fast
+@pytest.fixture
+def no_stage(monkeypatch):
+    """Every stage of `run` replaced by one that records that it ran."""
+    from graspbench import pipeline
+
+    ran: list[str] = []
+    for name in ("stage_hands", "stage_objects", "stage_plan", "stage_dataset", "stage_train", "stage_evaluate"):
+        monkeypatch.setattr(pipeline, name, lambda *a, _n=name, **k: ran.append(_n) or "")
+    return ran
+
+
+def test_run_with_an_unusable_method_fails_before_any_stage(task, fresh, no_stage, capsys):
+    from graspbench.cli import main
+    from graspbench.pipeline import run_available_stages
+
+    with pytest.raises(MethodError, match="'nosuch.module:Cls': cannot import module 'nosuch.module'"):
+        run_available_stages(task="tiny", method="nosuch.module:Cls")
+    assert main(["run", "--task", "tiny", "--method", "nosuch.module:Cls"]) == 2
+    assert "nosuch.module" in capsys.readouterr().err
+    with pytest.raises(MethodError, match="graspbench.methods:NoSuchClass.*has no 'NoSuchClass'"):
+        run_available_stages(task="tiny", method="graspbench.methods:NoSuchClass")
+    with pytest.raises(MethodError, match="no checkpoint folder"):
+        run_available_stages(task="tiny", method="dcnn:/nonexistent/model")
+    assert no_stage == []
+
+
+def test_run_with_a_model_folder_without_training_depth_fails_before_any_stage(task, fresh, no_stage, tmp_path):
+    """An older model folder: a named error saying how to add the statistic, before any stage."""
+    import shutil
+
+    from graspbench import paths
+    from graspbench.pipeline import run_available_stages
+    from graspbench.training_depth import TrainingDepthError
+
+    old = tmp_path / "old-model"
+    shutil.copytree(paths.REPO_ROOT / "assets" / "models" / "table1-cpu", old,
+                    ignore=shutil.ignore_patterns("training_depth.json", "*.png", "metrics*"))
+    with pytest.raises(TrainingDepthError, match=r"old-model: the model folder has no training_depth.json.*"
+                                                 r"python -m graspbench dataset depth --task TASK --model .*old-model"):
+        run_available_stages(task="tiny", method=f"dcnn:{old}")
+    with pytest.raises(TrainingDepthError, match="dataset depth"):
+        load_method(f"dcnn:{old}", task)
+    assert no_stage == []
+
+
+def test_a_good_method_passes_the_checks_and_the_stages_run(task, fresh, no_stage):
+    from graspbench.pipeline import preflight, run_available_stages
+
+    from graspbench import paths
+
+    shipped = paths.REPO_ROOT / "assets" / "models" / "table1-cpu"
+    assert "training depth 394.9 mm" in preflight(task, f"dcnn:{shipped}")
+    run_available_stages(task="tiny", method="centroid")
+    assert no_stage == ["stage_hands", "stage_objects", "stage_evaluate"]

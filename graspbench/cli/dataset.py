@@ -41,6 +41,20 @@ def register(sub: argparse._SubParsersAction) -> None:
     q.add_argument("--quick", action="store_true", help="file SHA-256 only (do not decompress the shards)")
     q.set_defaults(func=_verify)
 
+    q = dsub.add_parser("depth", help="the training images' mean object depth (Z-compensation's target) into a "
+                                      "model folder: training_depth.json",
+                        description="Write MODEL/training_depth.json: the mean (and spread) over the training images "
+                                    "of each image's mean object-pixel depth. From the task's dataset when it is built "
+                                    "here; otherwise (or with --views) by drawing the first N training views of every "
+                                    "training object again with the task's sampler (deterministic; N and the seed are "
+                                    "recorded).")
+    q.add_argument("--task", required=True, metavar="NAME", help="the task the model was trained on")
+    q.add_argument("--model", required=True, metavar="DIR", help="the model folder (holds config.json)")
+    q.add_argument("--views", type=int, default=None, metavar="N",
+                   help="draw N training views per object again instead of reading the dataset (default when the "
+                        "dataset is not here: 500)")
+    q.set_defaults(func=_depth)
+
     q = dsub.add_parser("show", help="picture of one sample: depth image with the selected grasp drawn in")
     q.add_argument("path", metavar="PATH", help="dataset folder (or a task name)")
     q.add_argument("--index", type=int, default=0, metavar="I", help="sample index (manifest order; default 0)")
@@ -166,4 +180,30 @@ def _show(args: argparse.Namespace) -> int:
 
     out = draw_sample(_resolve(args.path), args.index, args.out)
     print(out)
+    return 0
+
+
+def _depth(args: argparse.Namespace) -> int:
+    from graspbench import training_depth
+    from graspbench.dataset import dataset_dir
+    from graspbench.model.checkpoint import read_config
+    from graspbench.tasks import load_task
+
+    task = load_task(args.task)
+    model = Path(args.model)
+    read_config(model)  # a model folder, before any work
+    folder = dataset_dir(task)
+    line = ProgressLine()
+    if args.views is None and (folder / "manifest.json").is_file():
+        stat = training_depth.from_dataset(folder)
+    else:
+        n = args.views or 500
+        print(f"drawing {n} training views of each of {len(task.config['objects']['train'])} objects "
+              f"({folder} is not here)" if args.views is None else f"drawing {n} training views per object", file=sys.stderr)
+        stat = training_depth.from_views(task, n, progress=lambda d, t: line.update(f"views {d}/{t}"))
+        line.final(f"views: {stat['images']} in {stat['source']['seconds']:.0f} s")
+    path = training_depth.write(model, stat)
+    print(f"training depth {stat['mean_m'] * 1000:.1f} mm (spread {stat['std_m'] * 1000:.1f} mm over {stat['images']} "
+          f"images; {stat['source']['kind']}) -> {path}")
+    print(path)
     return 0

@@ -28,6 +28,10 @@ class GraspMethod(abc.ABC):
     #: Run this method on Z-compensated images (paper III-F). True for methods trained at one distance
     #: (the DCNN); geometric methods that read the camera can turn it off.
     z_compensation: bool = True
+    #: The depth (m) Z-compensation shifts this method's images to: the mean object-pixel depth of its
+    #: training images (a DCNN's model folder carries it, `graspbench.training_depth`). None: the task's
+    #: `[execution] distance` (default `[dataset] distance`).
+    training_depth: float | None = None
 
     @abc.abstractmethod
     def predict(self, depth: np.ndarray, camera: Any = None) -> np.ndarray:

@@ -26,22 +26,26 @@ class DcnnMethod(GraspMethod):
     `graspbench.model.infer.Predictor` instead (tests, benchmarks).
     """
 
-    def __init__(self, checkpoint_dir: str | Path | None = None, *, name: str | None = None, predictor=None):
+    def __init__(self, checkpoint_dir: str | Path | None = None, *, name: str | None = None, predictor=None,
+                 training_depth: float | None = None):
         from graspbench.model.infer import load_checkpoint
 
         if predictor is None:
             if checkpoint_dir is None:
                 raise ValueError("DcnnMethod needs checkpoint_dir or predictor")
-            path = Path(checkpoint_dir)
-            if not path.exists() and len(path.parts) == 1:
-                from graspbench.paths import assets_dir, data_dir
-
-                trained = data_dir() / "models" / path
-                path = trained if trained.exists() else assets_dir() / "models" / path
+            path = resolve_checkpoint(checkpoint_dir)
+            if (path / "config.json").is_file():
+                read_training_depth(path)  # before the parameters: a folder without it fails in milliseconds
             predictor = load_checkpoint(path)
         self.predictor = predictor
         self.checkpoint_dir = None if predictor.source is None else Path(predictor.source)
+        if training_depth is not None:
+            self.training_depth = float(training_depth)
+        elif self.checkpoint_dir is not None:
+            self.training_depth = read_training_depth(self.checkpoint_dir)
         self.name = name or (f"dcnn:{self.checkpoint_dir.name}" if self.checkpoint_dir else f"dcnn:{predictor.cfg.name}")
+
+    training_depth: float | None = None  # m; from the model folder's training_depth.json
 
     def predict(self, depth: np.ndarray, camera: Any = None) -> np.ndarray:
         """`depth: (H, W) float32, m` → `(4, 4) float64` T_cam_gcp."""
@@ -62,4 +66,25 @@ class DcnnMethod(GraspMethod):
         from graspbench.model.dcnn import param_count
 
         return {**super().describe(), "config": self.predictor.cfg.name, "parameters": param_count(self.predictor.cfg),
-                "checkpoint": str(self.checkpoint_dir) if self.checkpoint_dir else None}
+                "checkpoint": str(self.checkpoint_dir) if self.checkpoint_dir else None,
+                "training_depth_m": self.training_depth}
+
+
+def resolve_checkpoint(checkpoint_dir: str | Path) -> Path:
+    """A model folder: the path as given, or a bare name under `data_dir()/models/` (trained here), then
+    `assets/models/` (shipped)."""
+    path = Path(checkpoint_dir)
+    if not path.exists() and len(path.parts) == 1:
+        from graspbench.paths import assets_dir, data_dir
+
+        trained = data_dir() / "models" / path
+        path = trained if trained.exists() else assets_dir() / "models" / path
+    return path
+
+
+def read_training_depth(folder: str | Path) -> float:
+    """The model folder's training depth (m, `training_depth.json`); TrainingDepthError naming the
+    folder and the command that adds it."""
+    from graspbench import training_depth
+
+    return float(training_depth.read(folder)["mean_m"])

@@ -83,6 +83,39 @@ def load_method(spec: str, task) -> GraspMethod:
     return method
 
 
+def check_method(spec: str, task) -> str:
+    """Check a method spec before any work (`python -m graspbench run`'s first step): a plug-in is
+    imported and built (`load_method`); a DCNN checkpoint folder must hold config.json, its parameters
+    and training_depth.json (read, not loaded into JAX). `dcnn` without any checkpoint is fine (the run
+    trains one). Returns a line saying what was checked; raises MethodError, CheckpointError or
+    TrainingDepthError naming the spec or the folder."""
+    if spec in ("oracle", "centroid", "random"):
+        return f"{spec}: a built-in baseline"
+    if spec == "dcnn" or spec.startswith("dcnn:"):
+        if spec == "dcnn":
+            try:
+                name = dcnn_checkpoint(task)
+            except MethodError:
+                return "dcnn: no checkpoint yet, the run trains one"
+        else:
+            name = spec[5:]
+            if not name:
+                raise MethodError(f"method {spec!r}: give a checkpoint folder or name after 'dcnn:'")
+        from graspbench.methods.dcnn import read_training_depth, resolve_checkpoint
+        from graspbench.model.checkpoint import PARAMS_FILE, latest_step, read_config
+
+        folder = resolve_checkpoint(name)
+        if not folder.is_dir():
+            raise MethodError(f"method {spec!r}: no checkpoint folder {folder} (nor under data/models or assets/models)")
+        read_config(folder)
+        if not (folder / PARAMS_FILE).is_file() and latest_step(folder) is None:
+            raise MethodError(f"method {spec!r}: {folder} holds neither {PARAMS_FILE} nor an orbax checkpoint")
+        depth = read_training_depth(folder)
+        return f"dcnn: checkpoint {folder} (training depth {depth * 1000:.1f} mm)"
+    method = load_method(spec, task)
+    return f"{spec}: {type(method).__name__} ({type(method).__module__})"
+
+
 def method_slug(spec: str) -> str:
     """Folder name for a method spec: builtins as they are, others with unsafe characters replaced."""
     if spec in BUILTIN:

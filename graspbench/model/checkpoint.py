@@ -5,6 +5,8 @@ A model folder (the training workdir; default `data_dir()/models/<name>/`):
     config.json              the full `Config` (`Config.to_dict`), written when training starts
     camera.json              optional: the intrinsics of the training images (width, height, fovy_deg,
                              focal_px, cx, cy), read by `python -m graspbench predict` for drawing
+    training_depth.json      the training images' mean object-pixel depth and its spread (m): the target
+                             of Z-compensation (graspbench.training_depth; required by DcnnMethod)
     params.msgpack           params-only export (flax.serialization msgpack, float32): what inference
                              loads; rewritten (atomically) with every checkpoint
     checkpoints/<step>/      orbax CheckpointManager steps, last `keep_checkpoints` kept; each holds

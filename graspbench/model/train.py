@@ -32,7 +32,8 @@ sample, before the batch reaches the optimizer.
 
 The library never prints: `progress(TrainProgress)` is called after each logged step (every
 `train.log_every_steps`), validation and checkpoint. Files in `workdir` (see graspbench.model.checkpoint):
-config.json, train_info.json, metrics_steps.csv (one row per step), metrics_epochs.csv (one row per
+config.json, train_info.json, training_depth.json (the training images' mean object depth:
+Z-compensation's target, graspbench.training_depth), metrics_steps.csv (one row per step), metrics_epochs.csv (one row per
 validation: per epoch, every `val_every_steps`, and at the end), metrics.json (both), loss_curve.png,
 checkpoints/, params.msgpack.
 """
@@ -644,12 +645,30 @@ def train_and_evaluate(cfg: Config, workdir: str | Path, source, *, val_source=N
         ckpt.write_config(workdir, cfg)
         if camera is not None:
             ckpt.write_camera(workdir, camera)
+        depth_stat = _training_depth(source)
+        if depth_stat is not None:  # Z-compensation's target when the model is evaluated
+            from graspbench import training_depth
+
+            training_depth.write(workdir, depth_stat)
         atomic_write_json(workdir / "train_info.json", {
             "config": cfg.name, "total_steps": steps, "source": _describe(source),
             "val_source": _describe(val_source) if val_source is not None else None,
             "jax": jax.__version__, "device": str(jax.devices()[0]), "backend": jax.default_backend(),
             **(info or {})})
         return _train_locked(cfg, workdir, source, val_source, resume and existing is not None, steps, progress, stop_after)
+
+
+def _training_depth(source) -> dict[str, Any] | None:
+    """The mean object depth of the images a model is trained on (`graspbench.training_depth`): a
+    dataset's (its manifest, all its images), or a set in memory's; None for other sources."""
+    from graspbench import training_depth
+
+    if isinstance(source, DatasetSource):
+        return training_depth.from_dataset(source.dataset.path)
+    if isinstance(source, ArraySource):
+        return training_depth.from_images(source.depth[source.indices], {"kind": "images in memory", "name": source.name,
+                                                         "images": int(source.num_samples)})
+    return None
 
 
 def _describe(source) -> dict[str, Any]:
