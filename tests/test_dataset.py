@@ -143,6 +143,40 @@ def test_build_writes_shards_and_a_manifest(built):
     assert verify_dataset(r.path).ok
 
 
+def test_the_manifest_records_the_images_mean_object_depth_and_redrawn_views_agree(built, tmp_path):
+    """manifest "object_depth" = mean/std over images of each image's mean object-pixel depth; drawing
+    the same training views again (`dataset depth` without the dataset) gives it to the 0.1 mm storage."""
+    from graspbench import training_depth
+    from graspbench.cli import main
+    from graspbench.dataset import Dataset, dequantize_depth
+
+    task, r, _ = built
+    ds = Dataset(r.path)
+    means = []
+    for i in range(len(ds.shards)):
+        for img in dequantize_depth(ds.load_shard(i, keys=("depth",))["depth"]).astype(np.float64):
+            means.append(img[img > 0].mean())
+    od = r.manifest["object_depth"]
+    assert od["images"] == 24 and od["source"]["kind"] == "dataset manifest"
+    assert od["mean_m"] == pytest.approx(np.mean(means), abs=1e-7)  # float32 images here, exact sums there
+    assert od["std_m"] == pytest.approx(np.std(means), abs=1e-7)
+    assert training_depth.from_dataset(r.path)["mean_m"] == od["mean_m"]
+    redrawn = training_depth.from_views(task, 12)
+    assert redrawn["images"] == 24 and redrawn["source"]["samples_per_object"] == 12
+    assert redrawn["mean_m"] == pytest.approx(od["mean_m"], abs=5e-5)  # storage rounds to 0.1 mm
+    # into a model folder (a folder with a config.json), from the manifest and by drawing the views again
+    from graspbench.model.checkpoint import write_config
+    from graspbench.model.config import get_config
+
+    model = tmp_path / "model"
+    model.mkdir()
+    write_config(model, get_config("tiny"))
+    assert main(["dataset", "depth", "--task", "t", "--model", str(model)]) == 0
+    assert training_depth.read(model)["mean_m"] == od["mean_m"]
+    assert main(["dataset", "depth", "--task", "t", "--model", str(model), "--views", "12"]) == 0
+    assert training_depth.read(model)["mean_m"] == redrawn["mean_m"]
+
+
 def test_labels_transform_back_to_the_database_grasp_and_are_the_penalty_argmin(built):
     task, r, _ = built
     ds = Dataset(r.path)

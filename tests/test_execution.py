@@ -58,6 +58,36 @@ def test_z_compensation_shifts_the_object_mean_to_the_training_distance():
     assert float(d[mask].astype(np.float64).mean()) == 0.625
 
 
+def test_z_compensation_shifts_to_the_methods_training_depth_not_the_dataset_distance():
+    """run_method: a method with a training depth sees its image's object mean there; one without it
+    at [execution] distance. The shift goes back onto the grasp."""
+    from graspbench.benchmark import run_method, z_target
+    from graspbench.execution import ExecutionConfig
+    from graspbench.methods import GraspMethod
+
+    seen = {}
+
+    class Trained(GraspMethod):
+        name = "trained"
+        training_depth = 0.395
+
+        def predict(self, depth, camera=None):
+            seen["mean"] = float(depth[depth > 0].astype(np.float64).mean())
+            return make_pose(np.eye(3), [0.0, 0.0, seen["mean"]])
+
+    class Untrained(Trained):
+        training_depth = None
+
+    cfg = ExecutionConfig(avpp=False, distance=0.42)
+    d = _synthetic_depth()
+    assert z_target(Trained(), cfg) == 0.395 and z_target(Untrained(), cfg) == 0.42
+    ex = run_method(Trained(), d, None, cfg, None)
+    assert seen["mean"] == pytest.approx(0.395, abs=1e-6) and ex.z_shift == pytest.approx(0.625 - 0.395, abs=1e-9)
+    assert ex.T_cam_pred[2, 3] == pytest.approx(0.625, abs=1e-6)  # shifted back onto the object
+    ex = run_method(Untrained(), d, None, cfg, None)
+    assert seen["mean"] == pytest.approx(0.42, abs=1e-6) and ex.z_shift == pytest.approx(0.625 - 0.42, abs=1e-9)
+
+
 def test_z_compensation_of_a_closer_object_shifts_backwards():
     d = np.zeros((8, 8), dtype=np.float32)
     d[2:5, 2:5] = 0.30

@@ -307,6 +307,18 @@ def test_checkpoint_save_then_load_gives_identical_predictions(trained):
     np.testing.assert_array_equal(load_checkpoint(no_export).predict_labels(depth[:5]), direct.astype(np.float64))
 
 
+def test_training_writes_the_training_depth_that_the_dcnn_method_reads(trained):
+    from graspbench import training_depth
+
+    cfg, wd, _, (depth, _) = trained
+    stat = training_depth.read(wd)
+    train_rows = split_indices(len(depth), 0.25, cfg.train.seed)[0]
+    d = depth[train_rows, ..., 0].astype(np.float64)
+    expect = np.mean([img[img > 0].mean() for img in d])
+    assert stat["mean_m"] == pytest.approx(expect, abs=1e-9) and stat["images"] == len(train_rows)
+    assert DcnnMethod(wd).training_depth == stat["mean_m"]
+
+
 def test_dcnn_method_returns_rigid_transforms_and_rejects_wrong_sizes(trained):
     cfg, wd, _, (depth, _) = trained
     method = DcnnMethod(wd)
