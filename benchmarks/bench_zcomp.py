@@ -34,6 +34,7 @@ TASKS = {"in range": "table1-quick", "out of range": "table1-distance"}
 MODES = {"on": "Z-compensation on (training depth)", "off": "Z-compensation off", "042": "on, to 0.42 m ([dataset] distance)"}
 COLUMNS = [("valid", "valid"), ("nominal_force_closure", "force closure"), ("force_closure", "avg. force closure"),
            ("quality", "quality"), ("avpp", "AVPP necessary"), ("avpp_distance_mm", "AVPP distance")]
+CI_COLUMNS = ("force_closure", "avpp")  # shown with the 95 % bootstrap interval of the mean over objects
 TRAIN_RANGE = (0.37, 0.47)
 
 
@@ -85,6 +86,7 @@ def run(args) -> dict:
                                                     f"{meta['distance_m'][1]:.2f} m), {MODES[mode]}", meta=meta)
             write_samples_csv(folder / "samples.csv", recs)
             rows.append({**meta, "mean": {k: table["mean"][k] for k, _ in COLUMNS if k in table["mean"]},
+                         "ci": {k: table["mean"].get(f"{k}_ci") for k, _ in COLUMNS},
                          "bands": _bands(recs, objects, cfg, task) if where == "out of range" else None})
     summary = {"rows": rows, "train_range_m": TRAIN_RANGE, "seconds": round(time.perf_counter() - t0, 1)}
     atomic_write_json(out / "summary.json", summary)
@@ -152,9 +154,14 @@ def markdown(summary: dict) -> str:
     for r in rows:
         m = r["mean"]
         target = "–" if r["z_target_m"] is None else f"{r['z_target_m'] * 1000:.1f} mm"
+        ci = r.get("ci") or {}
         lines.append(f"| {r['where']} | {r['distance_m'][0]:.2f}–{r['distance_m'][1]:.2f} m | {r['z_compensation']} | "
-                     f"{target} | " + " | ".join(_cell(k, m.get(k)) for k, _ in COLUMNS) + " |")
-    lines += ["", "Out-of-range samples split by where their bounding-box centre lies (same runs):", "",
+                     f"{target} | " + " | ".join(_cell(k, m.get(k)) + (f" [{_cell(k, ci[k][0])}, {_cell(k, ci[k][1])}]"
+                                                                       if ci.get(k) and k in CI_COLUMNS else "")
+                                                  for k, _ in COLUMNS) + " |")
+    lines += ["", "Brackets: 95 % bootstrap intervals of the mean over objects (per-configuration tables: all columns). "
+              "All configurations of one task evaluate the same views (same seed), so differences are paired.",
+              "", "Out-of-range samples split by where their bounding-box centre lies (same runs):", "",
               "| Z-compensation | band | samples | " + " | ".join(h for _, h in COLUMNS) + " |",
               "|---|---|---|" + "---|" * len(COLUMNS)]
     for r in rows:
