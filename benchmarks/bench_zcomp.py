@@ -13,8 +13,8 @@ with the size of the task files unless `--samples/--perturbations` reduce it (re
 the out-of-range task are also split by where their bounding-box centre lies: inside [0.37, 0.47] m or
 outside it.
 
-Writes results/z-compensation/<config>/table1.{md,csv,json} + samples.csv and
-results/z-compensation/summary.{md,json}; prints the summary.
+Writes results/benchmarks/z-compensation/<config>/table1.{md,csv,json} + samples.csv and
+results/benchmarks/z-compensation/summary.{md,json}; prints the summary.
 
     python benchmarks/bench_zcomp.py [--samples 64] [--perturbations 50] [--workers 2]
 """
@@ -53,7 +53,7 @@ def run(args) -> dict:
     from graspbench.methods.registry import load_method, method_slug
     from graspbench.tasks import load_task
 
-    out = paths.results_dir() / "z-compensation"
+    out = paths.results_dir() / "benchmarks" / "z-compensation"  # not a results/<task>/<method> folder: no leaderboard row
     rows, t0 = [], time.perf_counter()
     for where, name in TASKS.items():
         base = load_task(name)
@@ -67,8 +67,9 @@ def run(args) -> dict:
             key = evaluation_key(task, spec, method_fingerprint(method), code_version(method))
             work = work_dir(task.name, method_slug(spec))
             objects = list(task.config["objects"]["eval"])
-            recs = [r for o in objects for s in range(0, cfg.samples_per_object, cfg.chunk_size)
-                    for r in json.loads(chunk_path(work, o, s).read_text())["records"]]
+            chunks = [json.loads(chunk_path(work, o, s).read_text()) for o in objects
+                      for s in range(0, cfg.samples_per_object, cfg.chunk_size)]
+            recs = [r for c in chunks for r in c["records"]]
             assert all(json.loads(chunk_path(work, o, 0).read_text())["key"] == key for o in objects)
             table = report.aggregate(recs, seed=cfg.seed, n_boot=cfg.bootstrap, objects=objects)
             meta = {"task": name, "configuration": task.name, "where": where, "z_compensation": MODES[mode],
@@ -77,7 +78,8 @@ def run(args) -> dict:
                                    task.config["dataset"]["distance"] + task.config["dataset"]["distance_spread"]],
                     "samples_per_object": cfg.samples_per_object, "perturbations": cfg.perturbations,
                     "method": "dcnn (table1-cpu)", "evaluation_key": key, "protocol": cfg.protocol,
-                    "new_samples": res.new_samples, "seconds": round(time.perf_counter() - t1, 1),
+                    "new_samples": res.new_samples, "compute_seconds": round(sum(c["seconds"] for c in chunks), 1),
+                    "wall_seconds_this_run": round(time.perf_counter() - t1, 1),
                     "command": "python benchmarks/bench_zcomp.py"
                                + (f" --samples {args.samples}" if args.samples else "")
                                + (f" --perturbations {args.perturbations}" if args.perturbations is not None else "")}
@@ -88,7 +90,8 @@ def run(args) -> dict:
             rows.append({**meta, "mean": {k: table["mean"][k] for k, _ in COLUMNS if k in table["mean"]},
                          "ci": {k: table["mean"].get(f"{k}_ci") for k, _ in COLUMNS},
                          "bands": _bands(recs, objects, cfg, task) if where == "out of range" else None})
-    summary = {"rows": rows, "train_range_m": TRAIN_RANGE, "seconds": round(time.perf_counter() - t0, 1)}
+    summary = {"rows": rows, "train_range_m": TRAIN_RANGE, "compute_seconds": round(sum(r["compute_seconds"] for r in rows), 1),
+               "wall_seconds_this_run": round(time.perf_counter() - t0, 1)}
     atomic_write_json(out / "summary.json", summary)
     atomic_write_text(out / "summary.md", markdown(summary))
     return summary
@@ -168,7 +171,8 @@ def markdown(summary: dict) -> str:
         for band, b in (r["bands"] or {}).items():
             lines.append(f"| {r['z_compensation']} | {band} | {b['samples']} | "
                          + " | ".join(_cell(k, b.get(k)) for k, _ in COLUMNS) + " |")
-    lines += ["", f"Wall time {summary['seconds']:.0f} s.", ""]
+    lines += ["", f"Compute time (the chunks' own seconds, all configurations): {summary['compute_seconds']:.0f} s; "
+              "the first run took 957 s of wall time with 2 worker processes on a shared 2-core machine.", ""]
     return "\n".join(lines)
 
 
