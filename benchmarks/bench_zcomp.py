@@ -63,6 +63,7 @@ def run(args) -> dict:
             method = load_method(spec, task)  # what the worker processes load too
             t1 = time.perf_counter()
             res = evaluate(task, spec, workers=args.workers, write_results=False, progress=_progress(task.name))
+            _drop_lock_only(paths.results_dir() / task.name)  # evaluate's results-folder lock, nothing else
             cfg = EvaluationConfig.from_section(task.config["evaluation"])
             key = evaluation_key(task, spec, method_fingerprint(method), code_version(method))
             work = work_dir(task.name, method_slug(spec))
@@ -95,6 +96,14 @@ def run(args) -> dict:
     atomic_write_json(out / "summary.json", summary)
     atomic_write_text(out / "summary.md", markdown(summary))
     return summary
+
+
+def _drop_lock_only(folder) -> None:
+    """Remove `folder` when it holds nothing but (empty) method folders with a .lock file."""
+    import shutil
+
+    if folder.is_dir() and all(p.is_dir() and {q.name for q in p.iterdir()} <= {".lock"} for p in folder.iterdir()):
+        shutil.rmtree(folder)
 
 
 def _model_at_042():
