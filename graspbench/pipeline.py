@@ -171,8 +171,8 @@ def run_available_stages(task: str = "table1", method: str = "dcnn", workers: in
 
     t0 = time.perf_counter()
     spec = load_task(task)
+    be = make_backend(backend, workers, address)  # an unknown backend or a missing Ray: one line, first
     _log(f"checks: {preflight(spec, method)}")
-    be = make_backend(backend, workers, address)
     if be.name != "local":
         be.start()  # Ray: connect (or start a local cluster) once, before any stage writes
     with be:
