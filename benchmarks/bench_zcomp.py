@@ -75,8 +75,8 @@ def run(args) -> dict:
             table = report.aggregate(recs, seed=cfg.seed, n_boot=cfg.bootstrap, objects=objects)
             meta = {"task": name, "configuration": task.name, "where": where, "z_compensation": MODES[mode],
                     "z_target_m": None if mode == "off" else method.training_depth,
-                    "distance_m": [task.config["dataset"]["distance"] - task.config["dataset"]["distance_spread"],
-                                   task.config["dataset"]["distance"] + task.config["dataset"]["distance_spread"]],
+                    "distance_m": [round(task.config["dataset"]["distance"] - task.config["dataset"]["distance_spread"], 4),
+                                   round(task.config["dataset"]["distance"] + task.config["dataset"]["distance_spread"], 4)],
                     "samples_per_object": cfg.samples_per_object, "perturbations": cfg.perturbations,
                     "method": "dcnn (table1-cpu)", "evaluation_key": key, "protocol": cfg.protocol,
                     "new_samples": res.new_samples, "compute_seconds": round(sum(c["seconds"] for c in chunks), 1),
