@@ -306,7 +306,7 @@ def summarize(db: GraspDatabase, **extra: Any) -> dict[str, Any]:
         "file": db.path.name if db.path else None,
         "payload_sha256": db.payload_sha256,
         "hand": m.get("hand"), "object": m.get("object"), "seed": m.get("seed"),
-        "mesh_hash": m.get("mesh_hash"), "hand_hash": m.get("hand_hash"),
+        "mesh_hash": m.get("mesh_hash"), "hand_hash": m.get("hand_hash"), "quality_mesh": m.get("quality_mesh", "hulls"),
         "accepted": n, "attempts": attempts,
         "acceptance_rate": (n / attempts) if attempts else 0.0,
         "seconds": round(float(m.get("seconds", 0.0)), 3),

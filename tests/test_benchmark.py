@@ -508,6 +508,20 @@ def test_run_with_a_model_folder_without_training_depth_fails_before_any_stage(t
     assert no_stage == []
 
 
+def test_the_oracle_with_a_hull_scored_grasp_database_fails_before_any_stage(task, env, fresh, no_stage):
+    from graspbench.grasp_db import db_path, read_db, write_db
+    from graspbench.pipeline import run_available_stages
+
+    db = read_db(env["data"] / "grasps" / task.config["hand"] / "ball.npz")
+    assert db.meta["quality_mesh"] == "surface"
+    del db.meta["quality_mesh"]  # as written before quality moved to the surface mesh
+    write_db(db, db_path(task.config["hand"], "ball"))
+    with pytest.raises(MethodError, match=r"ball .*convex hulls.*plan --objects ball --hand armar3_right --seed 0 "
+                                          r"--grasps 8 --force"):
+        run_available_stages(task="tiny", method="oracle")
+    assert no_stage == []
+
+
 def test_a_good_method_passes_the_checks_and_the_stages_run(task, fresh, no_stage):
     from graspbench.pipeline import preflight, run_available_stages
 

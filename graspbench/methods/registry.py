@@ -89,7 +89,9 @@ def check_method(spec: str, task) -> str:
     and training_depth.json (read, not loaded into JAX). `dcnn` without any checkpoint is fine (the run
     trains one). Returns a line saying what was checked; raises MethodError, CheckpointError or
     TrainingDepthError naming the spec or the folder."""
-    if spec in ("oracle", "centroid", "random"):
+    if spec == "oracle":
+        return f"oracle: {_check_oracle_databases(task)}"
+    if spec in ("centroid", "random"):
         return f"{spec}: a built-in baseline"
     if spec == "dcnn" or spec.startswith("dcnn:"):
         if spec == "dcnn":
@@ -114,6 +116,30 @@ def check_method(spec: str, task) -> str:
         return f"dcnn: checkpoint {folder} (training depth {depth * 1000:.1f} mm)"
     method = load_method(spec, task)
     return f"{spec}: {type(method).__name__} ({type(method).__module__})"
+
+
+def _check_oracle_databases(task) -> str:
+    """The oracle's grasp databases that exist must be resumable by the plan stage: scored on the mesh
+    this graspbench scores on (graspbench.planner.QUALITY_MESH). Missing ones are planned by the run."""
+    from graspbench.grasp_db import db_path, read_db
+    from graspbench.planner import QUALITY_MESH
+
+    hand, objects = task.config["hand"], list(task.config["objects"]["eval"])
+    stale, present = [], 0
+    for o in objects:
+        path = db_path(hand, o)
+        if path.is_file():
+            present += 1
+            if read_db(path).meta.get("quality_mesh", "hulls") != QUALITY_MESH:
+                stale.append(o)
+    if stale:
+        raise MethodError(f"oracle: the grasp databases of {', '.join(stale)} (under {db_path(hand, stale[0]).parent}) "
+                          f"were scored on the convex hulls, this graspbench scores on the {QUALITY_MESH!r} mesh; plan "
+                          f"them again: python -m graspbench plan --objects {' '.join(stale)} --hand {hand} "
+                          f"--seed {task.config['planner']['seed']} --grasps {task.config['planner']['grasps']}"
+                          + (f" --preset {task.config['planner']['preset']}"
+                             if task.config["planner"].get("preset", "default") != "default" else "") + " --force")
+    return f"{present} of {len(objects)} grasp databases here (the rest are planned)"
 
 
 def method_slug(spec: str) -> str:
