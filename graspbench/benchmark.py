@@ -2,8 +2,9 @@
 
 Per evaluation object o and sample k (k < `samples_per_object`):
 
-1. the view: a random object pose drawn and rendered exactly as in training (`graspbench.dataset.
-   sample_object_pose`, the task's [camera] and [dataset] settings, the same redraw rules) from the
+1. the view: a random object pose drawn and rendered by the function that draws training views
+   (`graspbench.views.draw_view`: the task's [camera] and [dataset] settings, the same redraw rules,
+   the `[dataset.noise]` model) from the
    stream `default_rng(SeedSequence(seed, spawn_key=(object_key(o), k, EVAL_STREAM)))` — a stream no
    training sample uses, on objects no training set contains;
 2. the method's grasp: Z-compensation (if the method wants it), `predict`, the shift added back,
@@ -177,22 +178,17 @@ class ObjectEvaluator:
         self.renderer.close()
 
     def view(self, k: int) -> tuple[np.ndarray, np.ndarray]:
-        """(T_cam_obj `(4, 4)`, depth `(H, W) float32`) of sample k, drawn as training samples are."""
-        from graspbench.dataset import DatasetError, border_touched, sample_object_pose
+        """(T_cam_obj `(4, 4)`, depth `(H, W) float32`, m) of sample k, drawn by the function that draws
+        training samples (`graspbench.views.draw_view`: the same redraw rules and `[dataset.noise]`)."""
+        from graspbench.dataset import DatasetError
+        from graspbench.views import draw_view
 
-        rng = view_rng(self.cfg.seed, self.name, k)
         c = self.sample_cfg
-        for _ in range(c.max_redraws):
-            T, _z = sample_object_pose(rng, self.geom, self.camera, c)
-            if T is None:
-                continue
-            depth = self.renderer.render(T)
-            mask = depth > 0
-            if int(mask.sum()) < c.min_pixels or border_touched(mask):
-                continue
-            return T, depth
-        raise DatasetError(f"{self.name}: evaluation sample {k}: no view in {c.max_redraws} draws; the object may "
-                           "be too large for the camera's field of view")
+        view, redraws = draw_view(view_rng(self.cfg.seed, self.name, k), self.geom, self.camera, c, self.renderer)
+        if view is None:
+            raise DatasetError(f"{self.name}: evaluation sample {k}: no view in {c.max_redraws} draws ({redraws}); the "
+                               "object may be too large for the camera's field of view")
+        return view.T_cam_obj, view.depth
 
     def depth(self, T_cam_obj) -> np.ndarray:
         return self.renderer.render(np.asarray(T_cam_obj, dtype=np.float64))
@@ -264,6 +260,14 @@ def wants_z_compensation(method, exec_cfg) -> bool:
     return bool(exec_cfg.z_compensation and getattr(method, "z_compensation", True))
 
 
+def z_target(method, exec_cfg) -> float:
+    """The depth (m) Z-compensation shifts the object pixels' mean to: the method's training depth (a
+    DCNN's: the mean object-pixel depth of its training images, `graspbench.training_depth`), else the
+    task's `[execution] distance` (default `[dataset] distance`)."""
+    t = getattr(method, "training_depth", None)
+    return float(t) if t is not None else float(exec_cfg.distance)
+
+
 def run_method(method, depth, camera, exec_cfg, polytopes, truth: tuple[str, np.ndarray] | None = None,
                prediction=None):
     """Z-compensation → method → shift back → AVPP for one image. `prediction`: a pose already
@@ -278,7 +282,7 @@ def run_method(method, depth, camera, exec_cfg, polytopes, truth: tuple[str, np.
         use_z = wants_z_compensation(method, exec_cfg)
         image = depth
         if use_z:
-            image, shift = z_compensate(depth, exec_cfg.distance)
+            image, shift = z_compensate(depth, z_target(method, exec_cfg))
         if prediction is None:
             if isinstance(method, GroundTruthMethod):
                 prediction = method.predict_with_truth(image, camera, truth[0], truth[1])
@@ -370,16 +374,24 @@ def evaluate_chunk(job: dict[str, Any]) -> dict[str, Any]:
     views = [ev.view(k) for k in ks]
     method = ctx.method
     predictions: list[Any] = [None] * len(ks)
+    batch_error = None
     if not isinstance(method, GroundTruthMethod) and type(method).predict_batch is not _base_predict_batch():
-        # one batched forward pass (the DCNN); a failure falls back to one call per image
+        # one batched forward pass (the DCNN); a failure falls back to one call per image, and is
+        # recorded in the chunk (the run says it once and counts it in provenance.json)
         try:
             use_z = wants_z_compensation(method, ctx.exec_cfg)
-            images = np.stack([z_compensate(d, ctx.exec_cfg.distance)[0] if use_z else d for _, d in views])
+            target = z_target(method, ctx.exec_cfg)
+            images = np.stack([z_compensate(d, target)[0] if use_z else d for _, d in views])
             out = np.asarray(method.predict_batch(images, ctx.camera))
             if out.shape == (len(ks), 4, 4):
                 predictions = list(out)
-        except Exception:
+            else:
+                batch_error = f"returned an array of shape {out.shape}, expected {(len(ks), 4, 4)}"
+        except Exception as exc:  # noqa: BLE001 - the method's fault; per-image calls give each sample its own
+            batch_error = f"raised {type(exc).__name__}: {exc}"[:500]
+        if batch_error is not None:
             predictions = [None] * len(ks)
+            batch_error = f"{type(method).__name__}.predict_batch {batch_error}"
     records = []
     notify = _WORKER.get("notify")
     for k, (T_cam_obj, depth), pred in zip(ks, views, predictions):
@@ -391,7 +403,8 @@ def evaluate_chunk(job: dict[str, Any]) -> dict[str, Any]:
         if notify is not None:
             notify(1)
     return {"format_version": FORMAT_VERSION, "key": job["run_key"], "object": job["object"], "start": job["start"],
-            "stop": job["stop"], "records": records, "seconds": round(time.perf_counter() - t0, 3)}
+            "stop": job["stop"], "records": records, "seconds": round(time.perf_counter() - t0, 3),
+            "predict_batch_error": batch_error}
 
 
 def _base_predict_batch():
@@ -451,11 +464,60 @@ def method_fingerprint(method) -> str:
     return hashlib.sha256(json.dumps(desc, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 
-def evaluation_key(task, method_spec: str, fingerprint: str) -> str:
+#: The modules (paths relative to the package) whose code computes a chunk's records: drawing the
+#: view, the hand and object models, closing, contacts, scoring, Z-compensation and AVPP. Their source
+#: text is part of every evaluation key (`code_version`), with the scoring functions of this module
+#: (CHUNK_FUNCTIONS) and the source of the method's classes.
+CODE_MODULES = ("views.py", "render.py", "transforms.py", "evaluation.py", "execution.py", "planner.py",
+                "sim/*.py", "quality/*.py", "hands/*.py", "objects/asset.py",
+                "objects/decompose.py", "objects/mesh.py", "objects/mjcf.py", "objects/procedural.py",
+                "objects/spec.py", "objects/ycb.py")
+CHUNK_FUNCTIONS = ("view_rng", "robustness_seed", "ObjectEvaluator", "empty_protocol_scores", "wants_z_compensation", "z_target",
+                   "run_method", "evaluate_chunk")
+#: The DCNN's inference code (graspbench.methods.dcnn loads it), hashed with its method.
+DCNN_MODULES = ("model/config.py", "model/dcnn.py", "model/infer.py", "model/checkpoint.py")
+
+
+def _read_source(path: Path) -> bytes:
+    """The bytes of one source file hashed into the code version (tests monkeypatch it)."""
+    return path.read_bytes()
+
+
+def code_version(method=None) -> str:
+    """SHA-256 (hex, 16 digits) over the source of everything that computes a chunk's records:
+    CODE_MODULES, the CHUNK_FUNCTIONS of this module, and the method's code (the source files of the
+    classes it is made of below `GraspMethod`, the DCNN's inference modules). Editing any of them
+    changes every evaluation key, so chunks computed by other code are recomputed."""
+    import inspect
+
+    pkg = Path(__file__).resolve().parent
+    files: list[Path] = []
+    for pattern in CODE_MODULES + (DCNN_MODULES if method is not None and hasattr(method, "predictor") else ()):
+        files += sorted(pkg.glob(pattern))
+    for cls in type(method).__mro__ if method is not None else ():
+        if cls.__module__ in ("builtins", "abc"):
+            continue
+        try:
+            files.append(Path(inspect.getsourcefile(cls)).resolve())
+        except (TypeError, OSError):  # defined interactively: its name and module stand for it
+            pass
+    h = hashlib.sha256()
+    for f in dict.fromkeys(files):
+        h.update(str(f.relative_to(pkg) if f.is_relative_to(pkg) else f.name).encode())
+        h.update(_read_source(f))
+    module = globals()
+    for name in CHUNK_FUNCTIONS:
+        h.update(inspect.getsource(module[name]).encode())
+    if method is not None:
+        h.update(f"{type(method).__module__}.{type(method).__qualname__}".encode())
+    return h.hexdigest()[:16]
+
+
+def evaluation_key(task, method_spec: str, fingerprint: str, code: str | None = None) -> str:
     """What a chunk's records depend on: the task sections the protocol reads, the hand's content hash
     (manifest, model, meshes: `graspbench.hands.registry.hand_hash`), the method, its fingerprint,
-    the values of every quality protocol scored (a preset's change invalidates). Chunks written
-    under another key are recomputed."""
+    the values of every quality protocol scored (a preset's change invalidates), and the code that
+    computes them (`code_version`). Chunks written under another key are recomputed."""
     from graspbench.hands.registry import hand_hash_of
     from graspbench.tasks import canonical_json
 
@@ -465,7 +527,7 @@ def evaluation_key(task, method_spec: str, fingerprint: str) -> str:
             "planner": c["planner"], "evaluation": {k: v for k, v in (c.get("evaluation") or {}).items()
                                                     if k not in ("bootstrap", "examples", "chunk_size")},
             "execution": c.get("execution") or {}, "method": method_spec, "fingerprint": fingerprint,
-            "format": FORMAT_VERSION, "protocols": protocols}
+            "format": FORMAT_VERSION, "protocols": protocols, "code": code or code_version()}
     return hashlib.sha256(canonical_json(part).encode()).hexdigest()[:24]
 
 
@@ -535,7 +597,8 @@ def evaluate(task, method_spec: str = "dcnn", *, workers: int | None = None, met
     slug = method_slug(method_spec)
     method = method or load_method(method_spec, task)
     fp = method_fingerprint(method)
-    key = evaluation_key(task, method_spec, fp)
+    code = code_version(method)
+    key = evaluation_key(task, method_spec, fp, code)
     folder = results_folder(task.name, slug)
     work = work_dir(task.name, slug)
     workers = max(1, int(workers)) if workers is not None else max(1, min(os.cpu_count() or 1, 8))
@@ -587,9 +650,18 @@ def _evaluate_locked(task, method_spec, method, cfg, key, fp, folder, work, work
              "method": method_spec, "object": o, "start": s, "stop": e}
             for o, s, e in todo]
 
+    said: list[str] = []
+
     def finished(c: dict[str, Any]) -> None:
         atomic_write_json(chunk_path(work, c["object"], c["start"]), c)
         chunks[(c["object"], c["start"])] = c
+        if c.get("predict_batch_error") and not said:  # once per run: the count is in provenance.json
+            said.append(c["predict_batch_error"])
+            import warnings
+
+            warnings.warn(f"method {method_spec!r}: {c['predict_batch_error']} (chunk {c['object']} {c['start']}…"
+                          f"{c['stop'] - 1}); falling back to one predict call per image for every chunk where it "
+                          "fails (counted in provenance.json: predict_batch_failures)", RuntimeWarning, stacklevel=2)
         emit("chunk", c["object"])
 
     emit("start")
@@ -627,11 +699,20 @@ def _evaluate_locked(task, method_spec, method, cfg, key, fp, folder, work, work
         "task": task.name, "task_file": _rel(task.path), "task_hash": task.hash, "method": method_spec,
         "hand": task.config["hand"], "hand_hash": hand_hash_of(task.config["hand"]),
         "method_description": _portable(method.describe()), "method_fingerprint": fp, "evaluation_key": key,
+        "code_version": code_version(method),
         "samples_per_object": cfg.samples_per_object, "perturbations": cfg.perturbations, "seed": cfg.seed,
         "protocol": cfg.protocol, "protocols": [p.to_dict() for p in cfg.quality_protocols()],
         "execution": task.config.get("execution") or {},
+        "z_compensation": {"on": wants_z_compensation(method, _exec_config(task)),
+                           "target_m": z_target(method, _exec_config(task)),
+                           "from": "the method's training depth" if getattr(method, "training_depth", None) is not None
+                           else "[execution] distance"},
         "commit": git_commit(), "versions": versions(),
         "command": command or run_command(task, method_spec),
+        "predict_batch_failures": sum(1 for c in chunks.values() if c.get("predict_batch_error")),
+        "predict_batch_error": next((c["predict_batch_error"] for c in chunks.values() if c.get("predict_batch_error")),
+                                    None),
+        "chunks": len(chunks),
         "seconds": round(compute, 1), "wall_seconds_this_run": round(time.perf_counter() - t0, 1),
         "workers": workers, "backend": be.name if be is not None else "local",
         "machine": {"cpus": os.cpu_count(), "platform": platform.platform()},
@@ -645,6 +726,12 @@ def run_command(task, method_spec: str) -> str:
     """The `python -m graspbench run` command line that reproduces a run of `method_spec` on `task`."""
     base, _, hand = task.name.partition("@")
     return f"python -m graspbench run --task {base}" + (f" --hand {hand}" if hand else "") + f" --method {method_spec}"
+
+
+def _exec_config(task):
+    from graspbench.execution import ExecutionConfig
+
+    return ExecutionConfig.from_section(task.config.get("execution"), task.config["dataset"]["distance"])
 
 
 def _portable(desc: dict[str, Any]) -> dict[str, Any]:
