@@ -113,10 +113,16 @@ class EvaluationConfig:
         if "hand" in cfg.protocols:
             from graspbench.hands.registry import require_hand
 
-            own = require_hand(task.config["hand"]).protocol
-            names = tuple(dict.fromkeys(own if n == "hand" else n for n in cfg.protocols))
-            cfg = replace(cfg, protocols=names)
+            cfg = cfg.resolved(require_hand(task.config["hand"]))
         return cfg
+
+    def resolved(self, hand) -> EvaluationConfig:
+        """This section with protocol "hand" replaced by `hand.protocol` (a `HandSpec`), repeats dropped
+        (the first occurrence keeps its place)."""
+        if "hand" not in self.protocols:
+            return self
+        names = tuple(dict.fromkeys(hand.protocol if n == "hand" else n for n in self.protocols))
+        return replace(self, protocols=names)
 
     def to_dict(self) -> dict[str, Any]:
         return {k: (list(v) if isinstance(v, tuple) else v) for k, v in self.__dict__.items()}
@@ -153,12 +159,13 @@ def robustness_seed(seed: int, obj: str, k: int) -> np.random.SeedSequence:
 # ---------------------------------------------------------------------- one object, one process
 class ObjectEvaluator:
     """Everything one process needs to evaluate samples of one object: the renderer (visual mesh, as
-    in training), the hand + object scene and the scorer (collision hulls), the hand's AVPP polytopes."""
+    in training), the hand + object scene (collision hulls), the scorers (surface-mesh constants), the
+    hand's AVPP polytopes."""
 
     def __init__(self, task, name: str, hand, polytopes, cfg: EvaluationConfig):
         from graspbench.dataset import ObjectGeometry, SampleConfig
         from graspbench.objects import load_object
-        from graspbench.evaluation import ScorerSet
+        from graspbench.planner import scorer_set_for
         from graspbench.render import DepthRenderer
         from graspbench.sim.scene import HandScene
 
@@ -169,10 +176,11 @@ class ObjectEvaluator:
         self.renderer = DepthRenderer.for_mesh(self.geom.vertices, self.geom.faces, self.camera, name=name)
         asset = load_object(name)
         self.scene = HandScene(hand, asset.mjcf_model())
-        # every protocol on the collision hulls (what the contacts lie on) and the volume centre of mass,
-        # as graspbench.planner.scorer_for
-        self.scorer = ScorerSet(cfg.quality_protocols(), asset.collision_vertices, asset.collision_faces,
-                                asset.center_of_mass)
+        # every protocol against the surface mesh's constants (graspbench.planner.scorer_for: the quality
+        # of a grasp does not depend on the convex decomposition); the contacts come from the hulls
+        cfg = cfg.resolved(hand)
+        self.cfg = cfg
+        self.scorer = scorer_set_for(asset, cfg.quality_protocols())
 
     def close(self) -> None:
         self.renderer.close()

@@ -251,6 +251,14 @@ def scorer_for(asset, protocol: str = "simox"):
     return GraspScorer(protocol, asset.surface_vertices, asset.surface_faces, asset.quality_reference)
 
 
+def scorer_set_for(asset, protocols):
+    """`scorer_for` for several protocols on one closing (`graspbench.evaluation.ScorerSet`), on the
+    same surface-mesh constants. protocols: names or `QualityProtocol`s, the headline first."""
+    from graspbench.evaluation import ScorerSet
+
+    return ScorerSet(protocols, asset.surface_vertices, asset.surface_faces, asset.quality_reference)
+
+
 # ---------------------------------------------------------------------- one attempt
 @dataclass
 class AttemptResult:

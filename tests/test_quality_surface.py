@@ -80,3 +80,21 @@ def test_scoring_on_the_hulls_would_depend_on_the_decomposition(two_decompositio
 
 def test_grasp_databases_record_the_quality_mesh():
     assert QUALITY_MESH == "surface"
+
+
+def test_the_evaluations_scorer_set_scores_as_the_planner(two_decompositions):
+    """Evaluation scores every protocol with `scorer_set_for` (the same surface-mesh constants as the
+    planner's `scorer_for`): a fixed contact set scores the same under both, and under both
+    decompositions."""
+    from graspbench.planner import scorer_set_for
+
+    a, b = two_decompositions
+    contacts = _contacts(a)
+    for asset in (a, b):
+        sets = scorer_set_for(asset, ["simox", "classical", "soft"]).score(contacts)
+        for name in ("simox", "classical", "soft"):
+            one = scorer_for(asset, name).score(contacts)
+            assert sets["protocols"][name] == {"force_closure": one["force_closure"], "quality": one["quality"]}
+    sa = scorer_set_for(a, ["simox", "classical", "soft"]).score(contacts)["protocols"]
+    sb = scorer_set_for(b, ["simox", "classical", "soft"]).score(contacts)["protocols"]
+    assert sa == sb
