@@ -36,6 +36,19 @@ Schema (all lengths in m, angles in rad)::
     body = "base_link"
     pos = [0, 0, 0.1]
     rpy = [0, 0, 0]
+
+    [[couplings]]                      # optional: a joint that follows another (closed chains, e.g. a
+    joint = "right_follower"           # four-bar, that the MJCF states as <connect> equalities)
+    driver = "right_driver_joint"      # an actor joint or another coupled joint
+    polycoef = [0, -1, 0, 0, 0]        # MuJoCo's <equality joint> convention: y-y0 = sum c_k (x-x0)^k
+
+    visual_groups = [2]                # optional: geom groups `hands show` draws (default: see below)
+    view_direction = [0.7, -0.5, 0.3]  # optional: `hands show` camera, base frame, from the ball to it
+
+Couplings are also read from the MJCF: `<equality><joint joint1 joint2 polycoef>` (joint1 follows
+joint2) and actuated fixed tendons whose other joints no actor drives (each follows the actor joint
+with the tendon's coefficient ratio, an equal share of the tendon length). A coupled joint takes its
+value from its driver, clamped to its own range, whenever the driver moves. See docs/hands.md.
 """
 
 from __future__ import annotations
@@ -54,8 +67,11 @@ from graspbench.errors import SpecError
 _TOP_KEYS = {
     "name", "description", "mjcf", "urdf", "base_body", "gcp_site", "tcp_site", "approach_axis",
     "static_links", "closing_step", "actors", "collision", "preshapes", "sites", "source", "license",
-    "power_grasp_center",
+    "power_grasp_center", "couplings", "visual_groups", "view_direction",
 }
+# `hands show`'s camera direction (base frame, from the ball towards the camera): azimuth -35°,
+# elevation -15° when the base frame is the world frame
+DEFAULT_VIEW = (-0.7912, 0.5540, 0.2588)
 _ACTOR_KEYS = {"name", "joints", "directions", "step"}
 _PRESHAPE_KEYS = {"tcp_site", "joints"}
 _SITE_KEYS = {"body", "pos", "rpy"}
@@ -90,6 +106,27 @@ class Preshape:
 
 
 @dataclass(frozen=True)
+class CouplingSpec:
+    """A joint that follows another: `y = y0 + sum_k polycoef[k]·(x - x0)^k`, clamped to `range`.
+
+    `joint` (follower) and `driver` are joint names (the driver is an actor joint or an earlier
+    coupling's joint); `y0`, `x0` their reference values (MuJoCo's qpos0); `range` the follower's
+    limits (rad or m); `root` the actor joint at the start of the chain; `gain` a bound on
+    |dy/d root| over the driver's range (chained through earlier couplings), for the closing engine's
+    distance bounds; `origin` where it was declared (for messages)."""
+
+    joint: str
+    driver: str
+    polycoef: tuple[float, float, float, float, float]
+    y0: float
+    x0: float
+    range: tuple[float, float]
+    root: str
+    gain: float
+    origin: str
+
+
+@dataclass(frozen=True)
 class SiteSpec:
     body: str
     pos: tuple[float, float, float]
@@ -116,6 +153,9 @@ class HandSpec:
     extra_sites: dict[str, SiteSpec] = field(default_factory=dict)
     description: str = ""
     power_grasp_center: tuple[float, float, float] | None = None  # base frame, m: a 70 mm ball held here
+    couplings: tuple[CouplingSpec, ...] = ()  # followers in evaluation order (a driver before its followers)
+    visual_groups: tuple[int, ...] = (0, 1, 2)  # geom groups drawn as the hand's visual model
+    view_direction: tuple[float, float, float] = DEFAULT_VIEW  # base frame: ball -> camera of `hands show`
 
     @property
     def joints(self) -> tuple[JointSpec, ...]:
@@ -158,6 +198,15 @@ class HandSpec:
     def site_pose_in_base(self, site: str) -> np.ndarray:
         """`(4, 4)` pose of `site` in the base body's frame at the open configuration (q = 0)."""
         return _site_in_base(self, site)
+
+    def base_in_model(self) -> np.ndarray:
+        """`(4, 4)` pose of `base_body` in the hand model's own world frame (the frame the scene's
+        free joint moves) at the open configuration: the root body's pos/quat and any offsets above."""
+        return _body_in_model(self, self.base_body)
+
+    def site_pose_in_model(self, site: str) -> np.ndarray:
+        """`(4, 4)` pose of `site` in the hand model's own world frame at the open configuration."""
+        return _site_in_model(self, site)
 
 
 @functools.lru_cache(maxsize=32)
@@ -202,17 +251,47 @@ def _compile(xml: str, source_file: Path) -> mujoco.MjModel:
         raise SpecError(f"{source_file}: the model does not compile: {exc}") from exc
 
 
-def _site_in_base(hand: HandSpec, site: str) -> np.ndarray:
-    from graspbench.transforms import invert, make_pose
-
+def _open_kinematics(hand: HandSpec):
+    """The compiled hand at q = 0 (couplings applied: a follower may be non-zero there)."""
     m = hand.compile()
     d = mujoco.MjData(m)
+    for c in hand.couplings:
+        x = d.qpos[m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, c.driver)]]
+        d.qpos[m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, c.joint)]] = follow_value(c, float(x))
     mujoco.mj_kinematics(m, d)
+    return m, d
+
+
+def _site_in_model(hand: HandSpec, site: str) -> np.ndarray:
+    from graspbench.transforms import make_pose
+
+    m, d = _open_kinematics(hand)
     sid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, site)
-    bid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, hand.base_body)
-    T_site = make_pose(d.site_xmat[sid].reshape(3, 3), d.site_xpos[sid])
-    T_base = make_pose(d.xmat[bid].reshape(3, 3), d.xpos[bid])
-    return invert(T_base) @ T_site
+    if sid < 0:
+        raise SpecError(f"{hand.manifest}: {site!r} is not a site of {hand.source_file.name}")
+    return make_pose(d.site_xmat[sid].reshape(3, 3).copy(), d.site_xpos[sid].copy())
+
+
+def _body_in_model(hand: HandSpec, body: str) -> np.ndarray:
+    from graspbench.transforms import make_pose
+
+    m, d = _open_kinematics(hand)
+    bid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, body)
+    return make_pose(d.xmat[bid].reshape(3, 3).copy(), d.xpos[bid].copy())
+
+
+def _site_in_base(hand: HandSpec, site: str) -> np.ndarray:
+    from graspbench.transforms import invert
+
+    return invert(_body_in_model(hand, hand.base_body)) @ _site_in_model(hand, site)
+
+
+def follow_value(c: CouplingSpec, x: float) -> float:
+    """The follower's value for driver value `x` (Python; the scenes use `graspbench.sim.couplings`)."""
+    from graspbench.hands.couplings import follow
+
+    a = c.polycoef
+    return float(follow(a[0], a[1], a[2], a[3], a[4], c.y0, c.x0, c.range[0], c.range[1], float(x)))
 
 
 def hand_folder(name_or_path: str | Path) -> Path:
@@ -333,10 +412,28 @@ def _load_hand_cached(manifest: Path, _mtime: int) -> HandSpec:
             lo, hi = (float(v) for v in model.jnt_range[jid])
             kind_j = "hinge" if jtype == int(mujoco.mjtJoint.mjJNT_HINGE) else "slide"
             jspecs.append(JointSpec(jname, kind_j, (lo, hi), int(direction), float(step)))
-        links = _moved_links(model, [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, j) for j in jnames])
-        actors.append(ActorSpec(str(a["name"]), tuple(jspecs), links))
+        actors.append(ActorSpec(str(a["name"]), tuple(jspecs), ()))
 
-    actor_links = {link for a in actors for link in a.links}
+    from graspbench.hands.couplings import read_couplings
+
+    raw_couplings = raw.get("couplings", [])
+    if not isinstance(raw_couplings, list):
+        raise err("couplings", "must be an array of tables: [[couplings]]")
+    couplings = read_couplings(model, raw_couplings, sorted(seen), source_file.name, err)
+    _check_joint_types(model, source_file.name, err)
+    jid = lambda n: mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, n)  # noqa: E731
+    actors = [ActorSpec(a.name, a.joints, _moved_links(model, [jid(j.name) for j in a.joints] + [
+        jid(c.joint) for c in couplings if c.root in {j.name for j in a.joints}])) for a in actors]
+    owners: dict[str, str] = {}
+    for a in actors:
+        for link in a.links:
+            if link in owners:
+                raise err("actors", f"link {link!r} is moved by two actors, {owners[link]!r} and {a.name!r}")
+            owners[link] = a.name
+    actor_links = set(owners)
+    _check_every_collision_body(model, static, actor_links, couplings, sorted(seen), source_file.name, err)
+    _check_closed_chains(model, seen | {c.joint for c in couplings}, source_file.name, err)
+    visual_groups = _visual_groups(model, raw, err)
     collides: dict[str, frozenset[str]] = {link: frozenset(_COLLISION_GROUPS) for link in actor_links}
     for link, groups in raw.get("collision", {}).items():
         if link not in actor_links:
@@ -370,7 +467,9 @@ def _load_hand_cached(manifest: Path, _mtime: int) -> HandSpec:
         source_kind=kind, base_body=raw["base_body"], gcp_site=raw["gcp_site"], tcp_site=raw["tcp_site"],
         approach_axis=tuple(axis), static_links=static, actors=tuple(actors), link_collides=collides,
         preshapes=preshapes, extra_sites=extra_sites, description=str(raw.get("description", "")),
-        power_grasp_center=_vec3(raw, "power_grasp_center", err),
+        power_grasp_center=_vec3(raw, "power_grasp_center", err), couplings=couplings,
+        visual_groups=visual_groups,
+        view_direction=_vec3(raw, "view_direction", err) or DEFAULT_VIEW,
     )
 
 
@@ -388,14 +487,107 @@ def _count(model: mujoco.MjModel, obj) -> int:
             mujoco.mjtObj.mjOBJ_SITE: model.nsite}[obj]
 
 
+def _collision_geoms(model: mujoco.MjModel, b: int) -> list[int]:
+    """Geoms of body `b` that take part in collisions (contype or conaffinity set)."""
+    return [g for g in range(model.body_geomadr[b], model.body_geomadr[b] + model.body_geomnum[b])
+            if model.geom_contype[g] or model.geom_conaffinity[g]]
+
+
 def _moved_links(model: mujoco.MjModel, joint_ids: list[int]) -> tuple[str, ...]:
-    """Names of bodies with geometry that move with any of `joint_ids` (their bodies and descendants)."""
+    """Names of bodies with collision geometry that move with any of `joint_ids` (their bodies and
+    descendants)."""
     roots = {int(model.jnt_bodyid[j]) for j in joint_ids}
     moved = []
     for b in range(model.nbody):
         c = b
         while c > 0 and c not in roots:
             c = int(model.body_parentid[c])
-        if c in roots and model.body_geomnum[b] > 0:
+        if c in roots and _collision_geoms(model, b):
             moved.append(mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, b))
     return tuple(moved)
+
+
+_JOINT_TYPE_NAMES = {int(mujoco.mjtJoint.mjJNT_FREE): "free", int(mujoco.mjtJoint.mjJNT_BALL): "ball",
+                     int(mujoco.mjtJoint.mjJNT_SLIDE): "slide", int(mujoco.mjtJoint.mjJNT_HINGE): "hinge"}
+
+
+def _check_joint_types(model: mujoco.MjModel, where: str, err) -> None:
+    """Hands have hinge and slide joints only: the scene places the hand by its own free joint."""
+    for j in range(model.njnt):
+        kind = int(model.jnt_type[j])
+        if kind in (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE)):
+            continue
+        name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, j) or "(unnamed)"
+        body = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, int(model.jnt_bodyid[j]))
+        hint = ("graspbench places the hand with its own free joint: remove it from the model"
+                if kind == int(mujoco.mjtJoint.mjJNT_FREE) else "only hinge and slide joints are supported")
+        raise err(where, f"joint {name} of body {body!r} is a {_JOINT_TYPE_NAMES.get(kind, kind)} joint; {hint}")
+
+
+def _check_every_collision_body(model, static, actor_links, couplings, actor_joints, where, err) -> None:
+    """Every body with collision geometry is a static link or moved by an actor (or a coupled joint);
+    a static link is not moved by an actor."""
+    B = mujoco.mjtObj.mjOBJ_BODY
+    for link in static:
+        if link in actor_links:
+            raise err("static_links", f"{link!r} is moved by an actor, so it is not static")
+    for b in range(1, model.nbody):
+        name = mujoco.mj_id2name(model, B, b)
+        geoms = _collision_geoms(model, b)
+        if not geoms or name in static or name in actor_links:
+            continue
+        gnames = [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, g) or f"#{g - model.body_geomadr[b]}"
+                  for g in geoms]
+        above = []
+        c = b
+        while c > 0:
+            above += [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, j)
+                      for j in range(model.body_jntadr[c], model.body_jntadr[c] + model.body_jntnum[c])]
+            c = int(model.body_parentid[c])
+        why = (f"it hangs on joint(s) {above} that no actor drives" if above else "it has no joint")
+        raise err("static_links", f"body {name!r} of {where} has collision geometry (geoms {gnames}) but is "
+                                  f"neither a static link nor moved by an actor ({why}): add it to "
+                                  "`static_links`, or drive (or couple) its joint")
+
+
+def _check_closed_chains(model, moving: set[str], where: str, err) -> None:
+    """A `<connect>`/`<weld>` equality between two bodies closes a kinematic chain: every joint on it
+    that moves while closing must be an actor joint or coupled (closing moves joints, not constraints)."""
+    B, J = mujoco.mjtObj.mjOBJ_BODY, mujoco.mjtObj.mjOBJ_JOINT
+    for e in range(model.neq):
+        if int(model.eq_type[e]) not in (int(mujoco.mjtEq.mjEQ_CONNECT), int(mujoco.mjtEq.mjEQ_WELD)) or not model.eq_active0[e]:
+            continue
+        b1, b2 = int(model.eq_obj1id[e]), int(model.eq_obj2id[e])
+
+        def chain(b):
+            out = []
+            while b > 0:
+                out.append(b)
+                b = int(model.body_parentid[b])
+            return out
+
+        c1, c2 = chain(b1), chain(b2)
+        path = set(c1) ^ set(c2)
+        joints = [mujoco.mj_id2name(model, J, j) for b in path
+                  for j in range(model.body_jntadr[b], model.body_jntadr[b] + model.body_jntnum[b])]
+        if any(j in moving for j in joints):
+            free = sorted(j for j in joints if j not in moving)
+            if free:
+                kind = "connect" if model.eq_type[e] == mujoco.mjtEq.mjEQ_CONNECT else "weld"
+                raise err("couplings", f"{where}: <{kind} body1={mujoco.mj_id2name(model, B, b1)!r} "
+                                       f"body2={mujoco.mj_id2name(model, B, b2)!r}> closes a chain through "
+                                       f"joints {free} that neither an actor nor a coupling moves: declare "
+                                       "them under [[couplings]] (see docs/hands.md)")
+
+
+def _visual_groups(model: mujoco.MjModel, raw: dict, err) -> tuple[int, ...]:
+    """`visual_groups` from the manifest, else the groups of the hand's non-colliding geoms (Menagerie:
+    2), else those of its collision geoms (graspbench's own models draw their collision shapes)."""
+    if "visual_groups" in raw:
+        v = raw["visual_groups"]
+        if not isinstance(v, list) or not v or not all(isinstance(g, int) and 0 <= g < 6 for g in v):
+            raise err("visual_groups", "must be a non-empty list of geom groups 0..5")
+        return tuple(v)
+    visual = sorted({int(model.geom_group[g]) for g in range(model.ngeom)
+                     if not (model.geom_contype[g] or model.geom_conaffinity[g])})
+    return tuple(visual) or tuple(sorted({int(g) for g in model.geom_group}))

@@ -3,7 +3,9 @@
 Simox (shared/reference/armar3-hand.md §5): every iteration, each actor not yet done steps each of its
 joints by +step in order (J0 before J1); a step that leaves the joint range is not taken (the joint is
 finished); a step that makes (a) the actor's links hit the object, (b) the actor hit another actor, or
-(c) the actor's "static"-group links hit a static link is reverted. An actor is done when none of its
+(c) the actor's "static"-group links hit a static link is reverted (a step moves the joint and every
+joint coupled to it, `graspbench.hands.couplings`; any link of the actor that then penetrates reverts
+the whole step). An actor is done when none of its
 joints moved. If a round took more than 2 iterations, the contacts are cleared and another round runs.
 The contacts are the links whose last attempted step hit the object.
 
@@ -25,6 +27,7 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
+from graspbench.hands.couplings import apply_followers
 from graspbench.sim.scene import OBJECT, HandScene
 
 METHODS = ("engine", "fast", "naive")
@@ -154,6 +157,8 @@ class _Closer:
         self._step_l = [float(x) for x in self.step]
         self._lo_l = [float(x) - 1e-12 for x in self.lo]
         self._hi_l = [float(x) + 1e-12 for x in self.hi]
+        self._fol_i, self._fol_f = scene.fol_i, scene.fol_f
+        self._fol_ptr = [int(x) for x in scene.fol_ptr]
         scene.set_joints(self.q)
 
     def _can_step(self) -> np.ndarray:
@@ -194,9 +199,14 @@ class _Closer:
             if v < self._lo_l[j] or v > self._hi_l[j]:
                 continue  # finished: at its limit
             qpos[adr[j]] = v
+            f0, f1 = self._fol_ptr[j], self._fol_ptr[j + 1]
+            if f1 > f0:  # coupled joints follow the step
+                apply_followers(qpos, self._fol_i, self._fol_f, f0, f1)
             hit, links = self._check(a)
             if hit:
                 qpos[adr[j]] = old
+                if f1 > f0:
+                    apply_followers(qpos, self._fol_i, self._fol_f, f0, f1)
                 hit_links |= links
             else:
                 self.q[j] = v

@@ -9,10 +9,11 @@ compare the two on every shipped hand. A GPU implementation (MuJoCo Warp, JAX) w
 same contract and be checked against the same reference.
 
 The CPU implementation is the numba kernel `graspbench.sim.kernel.close_batch` (see its docstring
-for how a check is answered). It supports hinge and slide finger joints and every MuJoCo collider
-except box–box (whose contacts `mj_collideGeoms` post-filters); a scene outside that gets an
-`EngineUnsupported` naming the reason, and `close_hand` then falls back to the reference loop with
-one warning per scene.
+for how a check is answered). It supports hinge and slide finger joints, joint couplings
+(`graspbench.hands.couplings`: a step moves the joint's followers too) and every MuJoCo collider
+(box–box with the very post-filter `mj_collideGeoms` applies to its contacts); a scene outside that
+gets an `EngineUnsupported` naming the reason, and `close_hand` then falls back to the reference
+loop with one warning per scene.
 """
 
 from __future__ import annotations
@@ -111,7 +112,8 @@ class ClosingEngine:
         m, d, hand = scene.model, scene.data, scene.hand
         self._check_model(m)
         nJ = len(hand.joints)
-        self.fn = np.array([mjffi.address("mj_kinematics"), mjffi.address("mj_geomDistance")], dtype=np.intp)
+        self.fn = np.array([mjffi.address("mj_kinematics"), mjffi.address("mj_geomDistance"),
+                            mjffi.address("mju_outsideBox")], dtype=np.intp)
         lo = np.array([j.range[0] for j in hand.joints])
         hi = np.array([j.range[1] for j in hand.joints])
         self.lo, self.hi = lo - 1e-12, hi + 1e-12
@@ -139,6 +141,9 @@ class ClosingEngine:
         self._build_initial_pairs(m, scene, hand_link_index)
         self.con = np.zeros((mjffi.MAXCONPAIR, mjffi.PRECONTACT_DOUBLES))
         self.fromto = np.zeros(6)
+        self.geom_size = np.array(m.geom_size)
+        self.box_scratch = np.zeros(3)  # a box's half-sizes + margin, for mju_outsideBox
+        self.con_good = np.zeros(mjffi.MAXCONPAIR, dtype=np.bool_)
         self._nJ = nJ
 
     # ------------------------------------------------------------------ building
@@ -174,8 +179,10 @@ class ClosingEngine:
         parent = m.body_parentid
         subtree: dict[int, list[int]] = {}
         for j, jid in enumerate(scene.joint_ids):
-            jb = int(m.jnt_bodyid[jid])
-            subtree[j] = [b for b in range(m.nbody) if _is_ancestor(parent, jb, b)]
+            # the bodies below the joint and below every joint coupled to it
+            tops = [int(m.jnt_bodyid[jid])] + [int(m.jnt_bodyid[f]) for f in
+                                               scene.follower_ids[scene.fol_ptr[j]:scene.fol_ptr[j + 1]]]
+            subtree[j] = [b for b in range(m.nbody) if any(_is_ancestor(parent, t, b) for t in tops)]
         fk = sorted({b for bs in subtree.values() for b in bs})
         for b in fk:
             for k in range(m.body_jntadr[b], m.body_jntadr[b] + m.body_jntnum[b]):
@@ -228,10 +235,9 @@ class ClosingEngine:
 
         f1, f2 = collider_order(m, g, h)
         fn = mjffi.collision_function(int(m.geom_type[f1]), int(m.geom_type[f2]))
-        if fn == mjffi.collision_function(int(mujoco.mjtGeom.mjGEOM_BOX), int(mujoco.mjtGeom.mjGEOM_BOX)):
-            raise EngineUnsupported(f"box-box geom pair ({_geom_name(m, g)}, {_geom_name(m, h)}): MuJoCo "
-                                    "post-filters its contacts")
-        return f1, f2, fn, float(max(m.geom_margin[g], m.geom_margin[h]))
+        # box-box: mj_collideGeoms post-filters the collider's contacts; the kernel applies the same filter
+        boxbox = int(fn == mjffi.collision_function(int(mujoco.mjtGeom.mjGEOM_BOX), int(mujoco.mjtGeom.mjGEOM_BOX)))
+        return f1, f2, fn, float(max(m.geom_margin[g], m.geom_margin[h])), boxbox
 
     def _build_pairs(self, m, scene: HandScene, link_index: dict[str, int]) -> None:
         """Per actor: every geom pair with one geom of the actor that `mj_collision` tests — against
@@ -250,10 +256,11 @@ class ClosingEngine:
                     for h in cands:
                         if not mujoco_tests_pair(m, g, h):
                             continue
-                        f1, f2, fn, margin = self._pair_row(m, scene, g, h)
+                        f1, f2, fn, margin, boxbox = self._pair_row(m, scene, g, h)
                         js = [j for j in range(R.shape[0]) if R[j, g] + R[j, h] > 0]
                         ch = [float((R[j, g] + R[j, h]) * (1 + 1e-9)) for j in js]
-                        rows_i.append([g, h, f1, f2, int(owner[h] == OBJECT), link_index[scene.link_of_geom[g]], int(owner[h] >= 0)])
+                        rows_i.append([g, h, f1, f2, int(owner[h] == OBJECT), link_index[scene.link_of_geom[g]],
+                                       int(owner[h] >= 0), boxbox])
                         rows_f.append([float(m.geom_rbound[g] + m.geom_rbound[h]), margin,
                                        float(sum(c * absstep[j] for j, c in zip(js, ch)))])
                         kidx.append(js)
@@ -262,7 +269,7 @@ class ClosingEngine:
             ranges.append((start, len(rows_i)))
         K = max([len(k) for k in kidx], default=1) or 1
         self.actor_pairs = np.array(ranges, dtype=np.int64).reshape(-1, 2)
-        self.pair_i = np.array(rows_i, dtype=np.int64).reshape(-1, 7)
+        self.pair_i = np.array(rows_i, dtype=np.int64).reshape(-1, 8)
         self.pair_f = np.array(rows_f, dtype=np.float64).reshape(-1, 3)
         self.pair_kidx = np.full((len(kidx), K), -1, dtype=np.int64)
         self.pair_kch = np.zeros((len(kidx), K))
@@ -280,11 +287,11 @@ class ClosingEngine:
                 g, h = int(g), int(h)
                 if not mujoco_tests_pair(m, g, h):
                     continue
-                f1, f2, fn, margin = self._pair_row(m, scene, g, h)
-                rows_i.append([g, h, f1, f2, hand_link_index[scene.link_of_geom[g]]])
+                f1, f2, fn, margin, boxbox = self._pair_row(m, scene, g, h)
+                rows_i.append([g, h, f1, f2, hand_link_index[scene.link_of_geom[g]], boxbox])
                 rows_f.append([float(m.geom_rbound[g] + m.geom_rbound[h]), margin])
                 fns.append(fn)
-        self.init_i = np.array(rows_i, dtype=np.int64).reshape(-1, 5)
+        self.init_i = np.array(rows_i, dtype=np.int64).reshape(-1, 6)
         self.init_f = np.array(rows_f, dtype=np.float64).reshape(-1, 2)
         self.init_fn = np.array(fns, dtype=np.intp)
 
@@ -324,6 +331,8 @@ class ClosingEngine:
                     self.init_i, self.init_f, self.init_fn, self.link_geom_ptr, self.link_geom, self.object_geoms,
                     bool(check_initial), int(max_rounds), float(contact_distance), self.con, self.con.ctypes.data,
                     self.fromto, self.fromto.ctypes.data,
+                    scene.fol_i, scene.fol_f, scene.fol_ptr, self.geom_size, self.box_scratch,
+                    self.box_scratch.ctypes.data, d.geom_xpos.ctypes.data, d.geom_xmat.ctypes.data, self.con_good,
                     out.q, out.initial_collision, out.colliding, out.hit, out.touching, out.contact_point,
                     out.contact_normal, out.contact_distance, need_py, stats)
         out.iterations[:], out.rounds[:], out.queries[:] = stats[:, 0], stats[:, 1], stats[:, 2]

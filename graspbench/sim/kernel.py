@@ -31,7 +31,8 @@ import math
 import numpy as np
 from numba import njit
 
-from graspbench.sim.mjffi import call_collider, call_geom_distance, call_model_data
+from graspbench.hands.couplings import apply_followers
+from graspbench.sim.mjffi import call_collider, call_geom_distance, call_model_data, call_outside_box
 
 CLEAR = 1e-5  # m: a pair whose distance bound is above this certainly does not penetrate
 DIST_CAP = 0.05  # m: distances are asked for up to this
@@ -219,6 +220,43 @@ def _support_neg(h, sep, p, geom_vert_ptr, geom_vert, gxpos, gxmat):
 
 
 @njit(cache=True)
+def _collider_penetrates(fn, M, D, con, con_addr, g1, g2, margin, boxbox, outside_fn, geom_size, box_scratch,
+                         box_addr, gxpos_addr, gxmat_addr, good):
+    """Whether the pair's narrow-phase collider (`mjCOLLISIONFUNC`, geoms `g1`, `g2` in collider order)
+    reports a contact with distance < 0 that `mj_collideGeoms` keeps. For box-box (`boxbox`) that is
+    after MuJoCo's post-filter: a contact outside one box (by 1 %, sizes + margin) and not inside the
+    other is dropped, and of contacts at identical positions only the last is kept."""
+    nc = call_collider(fn, M, D, con_addr, g1, g2, margin)
+    if not boxbox:
+        for c in range(nc):
+            if con[c, 0] < 0:
+                return True
+        return False
+    for c in range(nc):
+        good[c] = True
+        point = con_addr + 8 * (con.shape[1] * c + 1)
+        for t in range(3):
+            box_scratch[t] = geom_size[g1, t] + margin
+        out1 = call_outside_box(outside_fn, point, gxpos_addr + 24 * g1, gxmat_addr + 72 * g1, box_addr, 1.01)
+        for t in range(3):
+            box_scratch[t] = geom_size[g2, t] + margin
+        out2 = call_outside_box(outside_fn, point, gxpos_addr + 24 * g2, gxmat_addr + 72 * g2, box_addr, 1.01)
+        if (out1 == 1 and out2 != -1) or (out2 == 1 and out1 != -1):
+            good[c] = False
+    for i in range(nc - 1):
+        if not good[i]:
+            continue
+        for j in range(i + 1, nc):
+            if good[j] and con[i, 1] == con[j, 1] and con[i, 2] == con[j, 2] and con[i, 3] == con[j, 3]:
+                good[i] = False
+                break
+    for c in range(nc):
+        if good[c] and con[c, 0] < 0:
+            return True
+    return False
+
+
+@njit(cache=True)
 def close_batch(fn, M, D, qpos, xpos, xquat, xmat, gxpos, gxmat, geom_rbound, geom_aabb,
                 root_adr, roots, q0, qadr, lo, hi, step, actor_j,
                 fk_body, body_parent, body_pos, body_quat, body_jnt, jnt_type, jnt_axis, jnt_pos, jnt_qadr, qpos0,
@@ -227,21 +265,26 @@ def close_batch(fn, M, D, qpos, xpos, xquat, xmat, gxpos, gxmat, geom_rbound, ge
                 init_i, init_f, init_fn,
                 link_geom_ptr, link_geom, object_geoms,
                 check_initial, max_rounds, contact_distance, con, con_addr, fromto, fromto_addr,
+                fol_i, fol_f, fol_ptr, geom_size, box_scratch, box_addr, gxpos_addr, gxmat_addr, con_good,
                 q_out, init_out, init_link, hit_out, touch, cpoint, cnormal, cdist, need_py, stats):
     """Close the hand from joints `q0` at each of `N` root poses.
 
-    fn: (2,) intp, addresses of mj_kinematics and mj_geomDistance. M, D: mjModel*/mjData*. qpos,
+    fn: (3,) intp, addresses of mj_kinematics, mj_geomDistance and mju_outsideBox. M, D: mjModel*/mjData*. qpos,
     xpos, xquat, xmat, gxpos, gxmat: MuJoCo's own arrays (views). roots: (N, 7) float64, the hand's
     free-joint qpos (m, quaternion wxyz) of each closing, at qpos[root_adr:root_adr+7].
     geom_rbound (ngeom,), geom_aabb (ngeom, 6): MuJoCo's bounding spheres and boxes. q0, lo, hi,
     step: (n_joints,) float64 rad or m (lo/hi already widened by 1e-12 as in the reference); qadr:
     (n_joints,) qpos addresses. actor_j: (n_actors, 2) joint index range of each actor.
-    Pairs (see `graspbench.sim.engine`): actor_pairs (n_actors, 2) range into pair_i (P, 7) int64
-    [g, h, collider g1, collider g2, object pair, link, h moves], pair_f (P, 3) [rbound sum, margin, rate],
+    Pairs (see `graspbench.sim.engine`): actor_pairs (n_actors, 2) range into pair_i (P, 8) int64
+    [g, h, collider g1, collider g2, object pair, link, h moves, box-box], pair_f (P, 3) [rbound sum, margin, rate],
     pair_kidx/pair_kch (P, K) joints moving the pair and their distance charge (m per unit; -1 pads),
     pair_fn (P,) collider addresses. init_*: the same for the initial-collision test (hand × object,
-    [g, h, g1, g2, link]). con: (50, 10) float64 pre-contact buffer at address con_addr; fromto: (6,)
-    float64 at fromto_addr. Outputs per closing n: q_out (N, n_joints); init_out (N,) bool and
+    [g, h, g1, g2, link, box-box]). con: (50, 10) float64 pre-contact buffer at address con_addr; fromto: (6,)
+    float64 at fromto_addr. Couplings (`graspbench.sim.scene.HandScene._index_couplings`): fol_i (F, 2),
+    fol_f (F, 9), fol_ptr (n_joints + 1,): a step of joint j rewrites followers fol_ptr[j]..fol_ptr[j+1]-1.
+    Box-box pairs (pair_i[:, 7], init_i[:, 5]): geom_size (ngeom, 3), box_scratch (3,) at box_addr,
+    gxpos_addr/gxmat_addr the addresses of geom_xpos/geom_xmat, con_good (50,) bool scratch.
+    Outputs per closing n: q_out (N, n_joints); init_out (N,) bool and
     init_link (N, n_hand_links) bool; hit_out (N, n_links) bool: links whose last step hit the object
     (the contacts' links); touch (N, n_links) bool: a contact was found within contact_distance, cpoint/cnormal (N, n_links, 3) object frame,
     cdist (N, n_links) m; need_py (N,) bool: a touching contact to be computed by the reference;
@@ -254,7 +297,8 @@ def close_batch(fn, M, D, qpos, xpos, xquat, xmat, gxpos, gxmat, geom_rbound, ge
     P = pair_i.shape[0]
     K = pair_kidx.shape[1]
     nfk = fk_body.shape[0]
-    kin, dist_fn = fn[0], fn[1]
+    kin, dist_fn, outside_fn = fn[0], fn[1], fn[2]
+    nF = fol_i.shape[0]
     q = np.empty(nJ)
     fk_dirty = np.zeros(nfk, dtype=np.bool_)
     R = np.empty(18)
@@ -275,6 +319,7 @@ def close_batch(fn, M, D, qpos, xpos, xquat, xmat, gxpos, gxmat, geom_rbound, ge
         for j in range(nJ):
             q[j] = q0[j]
             qpos[qadr[j]] = q0[j]
+        apply_followers(qpos, fol_i, fol_f, 0, nF)
         call_model_data(kin, M, D)
         exact = True  # MuJoCo's poses are those of mj_kinematics at the current joints
         fk_dirty[:] = False
@@ -291,12 +336,11 @@ def close_batch(fn, M, D, qpos, xpos, xquat, xmat, gxpos, gxmat, geom_rbound, ge
                 if _obb_gap(g, h, gxpos, gxmat, geom_aabb) > init_f[ip, 1] + 1e-9:
                     continue
                 queries += 1
-                nc = call_collider(init_fn[ip], M, D, con_addr, init_i[ip, 2], init_i[ip, 3], init_f[ip, 1])
-                for c in range(nc):
-                    if con[c, 0] < 0:
-                        init_link[n, init_i[ip, 4]] = True
-                        anyhit = True
-                        break
+                if _collider_penetrates(init_fn[ip], M, D, con, con_addr, init_i[ip, 2], init_i[ip, 3], init_f[ip, 1],
+                                        init_i[ip, 5], outside_fn, geom_size, box_scratch, box_addr, gxpos_addr,
+                                        gxmat_addr, con_good):
+                    init_link[n, init_i[ip, 4]] = True
+                    anyhit = True
             if anyhit:
                 init_out[n] = True
                 for j in range(nJ):
@@ -329,6 +373,8 @@ def close_batch(fn, M, D, qpos, xpos, xquat, xmat, gxpos, gxmat, geom_rbound, ge
                             continue
                         q[j] = v
                         qpos[qadr[j]] = v
+                        if fol_ptr[j + 1] > fol_ptr[j]:
+                            apply_followers(qpos, fol_i, fol_f, fol_ptr[j], fol_ptr[j + 1])
                         exact = False
                         for t in range(joint_fk_ptr[j], joint_fk_ptr[j + 1]):
                             fk_dirty[joint_fk[t]] = True
@@ -410,7 +456,7 @@ def close_batch(fn, M, D, qpos, xpos, xquat, xmat, gxpos, gxmat, geom_rbound, ge
                                                 if lb > CLEAR and lb < DIST_CAP and nr > 1e-9:
                                                     # the witness direction (any direction gives a valid bound)
                                                     sep[p, 0], sep[p, 1], sep[p, 2] = ex / nr, ey / nr, ez / nr
-                                                if lb < -CLEAR:
+                                                if lb < -CLEAR and not pair_i[p, 7]:
                                                     pen = True
                                                 elif lb <= CLEAR:
                                                     # within rounding of contact: the reference's collider
@@ -420,12 +466,10 @@ def close_batch(fn, M, D, qpos, xpos, xquat, xmat, gxpos, gxmat, geom_rbound, ge
                                                         fk_dirty[:] = False
                                                     queries += 1
                                                     stats[n, 4] += 1
-                                                    nc = call_collider(pair_fn[p], M, D, con_addr, pair_i[p, 2],
-                                                                       pair_i[p, 3], pair_f[p, 1])
-                                                    for c in range(nc):
-                                                        if con[c, 0] < 0:
-                                                            pen = True
-                                                            break
+                                                    pen = _collider_penetrates(
+                                                        pair_fn[p], M, D, con, con_addr, pair_i[p, 2], pair_i[p, 3],
+                                                        pair_f[p, 1], pair_i[p, 7], outside_fn, geom_size,
+                                                        box_scratch, box_addr, gxpos_addr, gxmat_addr, con_good)
                                                     lb = 0.0
                                             if pen:
                                                 lb = -1.0
@@ -470,6 +514,8 @@ def close_batch(fn, M, D, qpos, xpos, xquat, xmat, gxpos, gxmat, geom_rbound, ge
                         if hit:
                             q[j] = old
                             qpos[qadr[j]] = old
+                            if fol_ptr[j + 1] > fol_ptr[j]:
+                                apply_followers(qpos, fol_i, fol_f, fol_ptr[j], fol_ptr[j + 1])
                             exact = False
                             for t in range(joint_fk_ptr[j], joint_fk_ptr[j + 1]):
                                 fk_dirty[joint_fk[t]] = True

@@ -98,3 +98,20 @@ def call_collider(typingctx, fn, m, d, con, g1, g2, margin):
 # mjPreContact (mjdata.h): dist, pos[3], normal[3], tangent[3] — ten mjtNum per pre-contact.
 PRECONTACT_DOUBLES = 10
 MAXCONPAIR = 50
+
+
+@intrinsic
+def call_outside_box(typingctx, fn, point, pos, mat, size, inflate):
+    """`int mju_outsideBox(const mjtNum point[3], const mjtNum pos[3], const mjtNum mat[9],
+    const mjtNum size[3], mjtNum inflate)`: 1 outside the inflated box, -1 inside the deflated one,
+    0 between (the test `mj_collideGeoms` filters box-box contacts with); arguments are addresses."""
+    sig = types.int64(types.intp, types.intp, types.intp, types.intp, types.intp, types.float64)
+
+    def codegen(context, builder, signature, args):
+        fnty = ir.FunctionType(_I32, [_I8P, _I8P, _I8P, _I8P, _DBL])
+        f = builder.inttoptr(args[0], fnty.as_pointer())
+        r = builder.call(f, [builder.inttoptr(args[1], _I8P), builder.inttoptr(args[2], _I8P),
+                             builder.inttoptr(args[3], _I8P), builder.inttoptr(args[4], _I8P), args[5]])
+        return builder.sext(r, ir.IntType(64))
+
+    return sig, codegen

@@ -14,6 +14,7 @@ import mujoco
 import numpy as np
 
 from graspbench.errors import SimulationError
+from graspbench.hands.couplings import apply_followers
 from graspbench.hands.spec import HandSpec
 from graspbench.transforms import invert, make_pose, quat_wxyz_from_matrix
 
@@ -68,10 +69,16 @@ class HandScene:
 
     `hand`: a loaded `HandSpec`. `obj`: an object model (`dm_control.mjcf.RootElement`, any number of
     bodies/geoms; geoms with contype or conaffinity set are the object's collision geometry) or None.
-    `visual`: add a light for pictures (no effect on collision).
+    `visual`: add a light for pictures (no effect on collision). `free_object`: the object hangs from
+    a free joint of its own (`object_root`, at the origin by default; for dynamics), else it is welded
+    to the world.
+
+    Ids (joints, bodies, sites) are taken from the elements this scene built, never guessed from names,
+    and the hand's free joint moves the attachment frame of the hand model, so placement accounts for
+    the pose of the model's root body (`HandSpec.base_in_model`).
     """
 
-    def __init__(self, hand: HandSpec, obj=None, *, visual: bool = False):
+    def __init__(self, hand: HandSpec, obj=None, *, visual: bool = False, free_object: bool = False):
         from dm_control import mjcf
 
         self.hand = hand
@@ -82,14 +89,15 @@ class HandScene:
             root.visual.headlight.ambient = [0.4, 0.4, 0.4]
             root.visual.headlight.diffuse = [0.6, 0.6, 0.6]
             root.worldbody.add("light", pos=[0.3, -0.3, 0.8], dir=[-0.3, 0.3, -0.8], diffuse=[0.6, 0.6, 0.6])
-        self._obj_prefix = None
+        self._object_joint = None
         if obj is not None:
-            root.attach(obj)
-            self._obj_prefix = obj.model + "/"
+            obj_frame = root.attach(obj)
+            if free_object:
+                self._object_joint = obj_frame.add("freejoint", name="object_root")
         hand_model = hand.mjcf_model()
-        self._hand_prefix = hand_model.model + "/"
+        self._hand_model = hand_model
         frame = root.attach(hand_model)
-        frame.add("freejoint", name="hand_root")
+        self._root_joint = frame.add("freejoint", name="hand_root")
         self._add_excludes(root, hand_model)
         self.mjcf_root = root
         try:
@@ -115,34 +123,40 @@ class HandScene:
                     continue
                 root.contact.add("exclude", body1=hand_model.find("body", a), body2=hand_model.find("body", b))
 
+    def _hand_id(self, kind: str, name: str) -> int:
+        """Id in the compiled scene of the hand model's element `kind` ("joint", "body", "site") `name`."""
+        el = self._hand_model.find(kind, name)
+        if el is None:
+            raise SimulationError(f"hand {self.hand.name}: no {kind} {name!r} in its model")
+        return int(getattr(self.model, kind)(el.full_identifier).id)
+
     def _index(self) -> None:
         m, hand = self.model, self.hand
-        name = lambda obj, i: mujoco.mj_id2name(m, obj, i) or ""  # noqa: E731
-        jid = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, self._hand_prefix + j.name) for j in hand.joints]
-        if min(jid) < 0:
-            raise SimulationError(f"hand {hand.name}: joints missing from the compiled scene")
-        self.joint_ids = np.array(jid)
+        self.joint_ids = np.array([self._hand_id("joint", j.name) for j in hand.joints], dtype=np.int64)
         self.qadr = m.jnt_qposadr[self.joint_ids].copy()
-        root_j = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, self._hand_prefix.rstrip("/") + "/hand_root")
-        if root_j < 0:  # the free joint lives on the attachment frame, named by mjcf
-            root_j = next(i for i in range(m.njnt) if m.jnt_type[i] == mujoco.mjtJoint.mjJNT_FREE)
-        self.root_qadr = int(m.jnt_qposadr[root_j])
-        self.base_body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, self._hand_prefix + hand.base_body)
+        self.root_qadr = int(m.jnt_qposadr[m.joint(self._root_joint.full_identifier).id])
+        self.object_qadr = (None if self._object_joint is None
+                            else int(m.jnt_qposadr[m.joint(self._object_joint.full_identifier).id]))
+        self.base_body = self._hand_id("body", hand.base_body)
         self.site_ids = {
-            s: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, self._hand_prefix + s)
+            s: self._hand_id("site", s)
             for s in {hand.gcp_site, hand.tcp_site, *[p.tcp_site for p in hand.preshapes.values() if p.tcp_site]}
         }
         self._site_in_base = {s: hand.site_pose_in_base(s) for s in self.site_ids}
+        self._site_in_frame = {s: hand.site_pose_in_model(s) for s in self.site_ids}
+        self._base_in_frame = hand.base_in_model()
+        self._index_couplings()
 
         actor_of = {link: i for i, a in enumerate(hand.actors) for link in a.links}
+        link_of_body = {int(m.body(b.full_identifier).id): b.name for b in self._hand_model.find_all("body")}
+        self.hand_body_ids = np.array(sorted(link_of_body), dtype=np.int64)
         self.link_of_geom: dict[int, str] = {}
         owner = np.full(m.ngeom, IGNORED, dtype=np.int64)
         checks_static = np.zeros(m.ngeom, dtype=bool)
         for g in range(m.ngeom):
-            body = name(mujoco.mjtObj.mjOBJ_BODY, int(m.geom_bodyid[g]))
+            link = link_of_body.get(int(m.geom_bodyid[g]))
             collidable = m.geom_contype[g] != 0 or m.geom_conaffinity[g] != 0
-            if body.startswith(self._hand_prefix):
-                link = body[len(self._hand_prefix):]
+            if link is not None:
                 if not collidable:
                     continue
                 self.link_of_geom[g] = link
@@ -163,6 +177,24 @@ class HandScene:
         self._conaffinity0 = m.geom_conaffinity.copy()
         self.group_pairs = [self._checked_pairs(g) for g in self.actor_groups]
         self._closing_cache: dict = {}
+
+    def _index_couplings(self) -> None:
+        """Followers (`graspbench.hands.couplings`) grouped by their root actor joint: `fol_i (F, 2)`
+        [follower qpos address, driver qpos address], `fol_f (F, 9)` [c0..c4, y0, x0, lo, hi] and
+        `fol_ptr (n_joints + 1,)`: joint k's followers are rows fol_ptr[k]..fol_ptr[k+1]-1."""
+        m, hand = self.model, self.hand
+        index = {j.name: k for k, j in enumerate(hand.joints)}
+        order = sorted(range(len(hand.couplings)), key=lambda i: index[hand.couplings[i].root])  # stable
+        cs = [hand.couplings[i] for i in order]
+        adr = lambda n: int(m.jnt_qposadr[self._hand_id("joint", n)])  # noqa: E731
+        self.follower_ids = np.array([self._hand_id("joint", c.joint) for c in cs], dtype=np.int64)
+        self.fol_i = np.array([[adr(c.joint), adr(c.driver)] for c in cs], dtype=np.int64).reshape(-1, 2)
+        self.fol_f = np.array([[*c.polycoef, c.y0, c.x0, c.range[0], c.range[1]] for c in cs],
+                              dtype=np.float64).reshape(-1, 9)
+        counts = np.bincount([index[c.root] for c in cs], minlength=len(hand.joints)) if cs else np.zeros(len(hand.joints), int)
+        self.fol_ptr = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+        self.fol_gain = np.array([c.gain for c in cs], dtype=np.float64)
+        self.fol_root = np.array([index[c.root] for c in cs], dtype=np.int64)
 
     def _checked_pairs(self, group: list[int]) -> tuple[np.ndarray, np.ndarray]:
         """Geom pairs `(a, b)` that closing checks for the actors in `group`: their links against the
@@ -220,15 +252,24 @@ class HandScene:
         self.model.geom_conaffinity[:] = self._conaffinity0
 
     def _joint_geom_radius(self) -> np.ndarray:
-        """`(n_joints, ngeom)`: bound on how far (m) a point of each geom moves per unit of each joint.
+        """`(n_joints, ngeom)`: bound on how far (m) a point of each geom moves per unit of each actor
+        joint, its coupled joints included (each weighted by its `CouplingSpec.gain`).
 
         Hinge: the largest distance of the geom from the joint anchor over all configurations of the
         joints in between (sum of the body offsets on the path + geom offset + bounding radius). Slide:
         1. Zero where the geom does not move with the joint. Used for conservative advancement.
         """
+        R = self._radius_rows(self.joint_ids)
+        if len(self.follower_ids):
+            F = self._radius_rows(self.follower_ids)
+            for t in range(len(self.follower_ids)):
+                R[self.fol_root[t]] += self.fol_gain[t] * F[t]
+        return R
+
+    def _radius_rows(self, joint_ids) -> np.ndarray:
         m = self.model
-        R = np.zeros((len(self.joint_ids), m.ngeom))
-        for k, j in enumerate(self.joint_ids):
+        R = np.zeros((len(joint_ids), m.ngeom))
+        for k, j in enumerate(joint_ids):
             jbody = int(m.jnt_bodyid[j])
             for g in self.hand_geoms:
                 b = int(m.geom_bodyid[g])
@@ -247,23 +288,28 @@ class HandScene:
 
     # ------------------------------------------------------------------ state
     def set_joints(self, q) -> None:
-        """`q: (n_joints,) float64`, rad or m, in `hand.joints` order."""
+        """`q: (n_joints,) float64`, rad or m, in `hand.joints` order; coupled joints follow."""
         self.data.qpos[self.qadr] = q
+        if len(self.fol_i):
+            apply_followers(self.data.qpos, self.fol_i, self.fol_f, 0, len(self.fol_i))
 
     def joints(self) -> np.ndarray:
         return self.data.qpos[self.qadr].copy()
 
-    def set_base_pose(self, T_world_base) -> None:
-        """Place the hand's base body: `(4, 4)` pose in the object (= world) frame."""
-        T = np.asarray(T_world_base, dtype=np.float64)
+    def _write_root(self, T_world_frame) -> None:
         a = self.root_qadr
-        self.data.qpos[a:a + 3] = T[:3, 3]
-        self.data.qpos[a + 3:a + 7] = quat_wxyz_from_matrix(T[:3, :3])
+        self.data.qpos[a:a + 3] = T_world_frame[:3, 3]
+        self.data.qpos[a + 3:a + 7] = quat_wxyz_from_matrix(T_world_frame[:3, :3])
+
+    def set_base_pose(self, T_world_base) -> None:
+        """Place the hand's base body: `(4, 4)` pose of `base_body` in the object (= world) frame."""
+        self._write_root(np.asarray(T_world_base, dtype=np.float64) @ invert(self._base_in_frame))
 
     def root_qpos(self, T_world_site, site: str | None = None) -> np.ndarray:
-        """`(7,)` free-joint qpos (m, quaternion wxyz) that `set_site_pose(T_world_site, site)` writes."""
+        """`(7,)` free-joint qpos (m, quaternion wxyz) that `set_site_pose(T_world_site, site)` writes:
+        the pose of the hand model's attachment frame, `T_world_site · T_frame_site⁻¹`."""
         site = site or self.hand.gcp_site
-        T = np.asarray(T_world_site, dtype=np.float64) @ invert(self._site_in_base[site])
+        T = np.asarray(T_world_site, dtype=np.float64) @ invert(self._site_in_frame[site])
         out = np.empty(7)
         out[:3] = T[:3, 3]
         out[3:] = quat_wxyz_from_matrix(T[:3, :3])
@@ -271,17 +317,19 @@ class HandScene:
 
     def set_site_pose(self, T_world_site, site: str | None = None) -> None:
         """Place the hand so that `site` (default: the GCP) has pose `T_world_site` `(4, 4)`."""
-        site = site or self.hand.gcp_site
-        self.set_base_pose(np.asarray(T_world_site, dtype=np.float64) @ invert(self._site_in_base[site]))
+        a = self.root_qadr
+        self.data.qpos[a:a + 7] = self.root_qpos(T_world_site, site)
 
     def set_gcp_pose(self, T_world_gcp) -> None:
         self.set_site_pose(T_world_gcp, self.hand.gcp_site)
 
     def base_pose(self) -> np.ndarray:
+        """`(4, 4)` world pose of `base_body` that the free joint holds now (the inverse of `set_base_pose`)."""
         a = self.root_qadr
         from graspbench.transforms import matrix_from_quat_wxyz
 
-        return make_pose(matrix_from_quat_wxyz(self.data.qpos[a + 3:a + 7]), self.data.qpos[a:a + 3])
+        q = self.data.qpos[a + 3:a + 7]
+        return make_pose(matrix_from_quat_wxyz(q / np.linalg.norm(q)), self.data.qpos[a:a + 3]) @ self._base_in_frame
 
     def site_pose(self, site: str | None = None) -> np.ndarray:
         """Current `(4, 4)` world pose of `site` (default: GCP); needs `forward()` after changes."""
@@ -376,17 +424,23 @@ def _separated_link_pairs(hand: HandSpec) -> set[frozenset[str]]:
     (the ARMAR-III fingers side by side). Excluding them is exact and lets conservative advancement take
     long steps: fingers moving in parallel would otherwise bound each other to one step at a time.
     """
-    m = hand.compile()
-    d = mujoco.MjData(m)
-    mujoco.mj_kinematics(m, d)
+    from graspbench.hands.spec import _open_kinematics
+
+    m, d = _open_kinematics(hand)
     body_id = lambda n: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, n)  # noqa: E731
     links = [link for a in hand.actors for link in a.links]
     actor_of = {link: i for i, a in enumerate(hand.actors) for link in a.links}
 
+    moving = {mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n)
+              for n in [*hand.joint_names, *(c.joint for c in hand.couplings)]}
+
     def chain_axes(b: int):
+        """Axes of the joints above body `b` that move while closing (the others keep their values)."""
         axes = []
         while b > 0:
             for j in range(m.body_jntadr[b], m.body_jntadr[b] + m.body_jntnum[b]):
+                if j not in moving:
+                    continue
                 if m.jnt_type[j] != mujoco.mjtJoint.mjJNT_HINGE:
                     return None
                 axes.append(d.xaxis[j].copy())
