@@ -184,7 +184,8 @@ class HandSpec:
 
     def mjcf_xml(self) -> str:
         """The hand's MJCF text, extra sites included (URDF hands are converted first)."""
-        return _mjcf_text(self.source_file, self.source_kind, tuple(sorted(self.extra_sites.items())))
+        return _mjcf_text(self.source_file, self.source_kind, tuple(sorted(self.extra_sites.items())),
+                          _file_mtime(self.source_file))
 
     def mjcf_model(self):
         """A fresh `dm_control.mjcf.RootElement` of the hand (callers may modify it)."""
@@ -209,8 +210,17 @@ class HandSpec:
         return _site_in_model(self, site)
 
 
+def _file_mtime(path: Path) -> int:
+    """Modification time (ns) of `path`, 0 if missing: part of the model-text cache key, so an edited
+    model file is read again."""
+    try:
+        return path.stat().st_mtime_ns
+    except OSError:
+        return 0
+
+
 @functools.lru_cache(maxsize=32)
-def _mjcf_text(source_file: Path, kind: str, extra_sites: tuple) -> str:
+def _mjcf_text(source_file: Path, kind: str, extra_sites: tuple, _mtime_ns: int = 0) -> str:
     if kind == "urdf":
         from graspbench.hands.urdf import urdf_to_mjcf
 
@@ -318,12 +328,13 @@ def load_hand(name_or_path: str | Path) -> HandSpec:
     """Load and validate a hand by folder name (under `assets/hands/`) or by path."""
     folder = hand_folder(name_or_path).resolve()
     manifest = folder / "hand.toml"
-    mtime = manifest.stat().st_mtime_ns if manifest.exists() else 0
-    return _load_hand_cached(manifest, mtime)
+    # the cache key holds every file's modification time: an edited model or mesh is loaded again
+    stamp = tuple(sorted((str(p), _file_mtime(p)) for p in folder.rglob("*") if p.is_file()))
+    return _load_hand_cached(manifest, stamp)
 
 
 @functools.lru_cache(maxsize=32)
-def _load_hand_cached(manifest: Path, _mtime: int) -> HandSpec:
+def _load_hand_cached(manifest: Path, _stamp: tuple) -> HandSpec:
     if not manifest.is_file():
         raise SpecError(f"{manifest}: missing hand manifest")
     try:
@@ -354,7 +365,7 @@ def _load_hand_cached(manifest: Path, _mtime: int) -> HandSpec:
                                       tuple(map(float, s.get("rpy", (0, 0, 0)))))
 
     try:
-        xml = _mjcf_text(source_file, kind, tuple(sorted(extra_sites.items())))
+        xml = _mjcf_text(source_file, kind, tuple(sorted(extra_sites.items())), _file_mtime(source_file))
     except SpecError:
         raise
     except Exception as exc:
@@ -431,8 +442,8 @@ def _load_hand_cached(manifest: Path, _mtime: int) -> HandSpec:
                 raise err("actors", f"link {link!r} is moved by two actors, {owners[link]!r} and {a.name!r}")
             owners[link] = a.name
     actor_links = set(owners)
-    _check_every_collision_body(model, static, actor_links, couplings, sorted(seen), source_file.name, err)
     _check_closed_chains(model, seen | {c.joint for c in couplings}, source_file.name, err)
+    _check_every_collision_body(model, static, actor_links, couplings, sorted(seen), source_file.name, err)
     visual_groups = _visual_groups(model, raw, err)
     collides: dict[str, frozenset[str]] = {link: frozenset(_COLLISION_GROUPS) for link in actor_links}
     for link, groups in raw.get("collision", {}).items():
@@ -536,8 +547,7 @@ def _check_every_collision_body(model, static, actor_links, couplings, actor_joi
         geoms = _collision_geoms(model, b)
         if not geoms or name in static or name in actor_links:
             continue
-        gnames = [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, g) or f"#{g - model.body_geomadr[b]}"
-                  for g in geoms]
+        gnames = [_geom_label(model, g) for g in geoms]
         above = []
         c = b
         while c > 0:
@@ -548,6 +558,15 @@ def _check_every_collision_body(model, static, actor_links, couplings, actor_joi
         raise err("static_links", f"body {name!r} of {where} has collision geometry (geoms {gnames}) but is "
                                   f"neither a static link nor moved by an actor ({why}): add it to "
                                   "`static_links`, or drive (or couple) its joint")
+
+
+def _geom_label(model, g: int) -> str:
+    """A geom's name, or for an unnamed one its type and place in its body ("box #2 of its body")."""
+    name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, g) or ""
+    if name and not name.startswith("//unnamed"):
+        return name
+    kind = mujoco.mjtGeom(int(model.geom_type[g])).name.removeprefix("mjGEOM_").lower()
+    return f"unnamed {kind} #{g - int(model.body_geomadr[model.geom_bodyid[g]])} of its body"
 
 
 def _check_closed_chains(model, moving: set[str], where: str, err) -> None:
