@@ -1,14 +1,15 @@
 """Closing speed: the evaluation engine vs the naive Simox loop (its reference), in the same run.
 
-For the ARMAR-III hand on a sphere, a box, a non-convex two-part hammer and the shipped YCB mug
-(its coacd hulls: many geoms): random surface-normal approach poses (area-uniform point, random
-roll, retreat until free), each closed by the naive loop one pose at a time, by `close_hand` with
-the engine (one pose per call, as the planner calls it) and by one call of the engine's batch
-contract over all poses (as robustness calls it). Prints the time per closing, the ratios, and the
-agreement with the reference (identical joints; same touching links; largest contact point and
-normal difference). Writes results/benchmarks/closing.json.
+For every shipped hand (ARMAR-III first) on a sphere, a box, a non-convex two-part hammer and the
+shipped YCB mug (its coacd hulls: many geoms): random surface-normal approach poses (area-uniform
+point, random roll, retreat until free), each closed by the naive loop one pose at a time, by
+`close_hand` with the engine (one pose per call, as the planner calls it) and by one call of the
+engine's batch contract over all poses (as robustness calls it). Prints the time per closing, the
+ratios, and the agreement with the reference (identical joints; same touching links; largest contact
+point and normal difference). Writes results/benchmarks/closing.json: ARMAR-III's table at the top
+level (`hand`, `objects`, as before) and every hand's under `hands`.
 
-    python benchmarks/bench_closing.py [--poses 200] [--seed 0] [--no-mug]
+    python benchmarks/bench_closing.py [--poses 200] [--seed 0] [--no-mug] [--hands NAME ...]
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ import numpy as np
 import trimesh
 
 from graspbench import paths
-from graspbench.hands import load_hand
+from graspbench.hands import list_hands, load_hand
 from graspbench.io import atomic_write_json
 from graspbench.sim import HandScene, close_hand
 from graspbench.sim.approach import surface_approach
@@ -60,11 +61,30 @@ def main() -> None:
     ap.add_argument("--poses", type=int, default=200)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--no-mug", action="store_true", help="skip the YCB mug (needs its convex decomposition)")
+    ap.add_argument("--hands", nargs="*", default=None, help="hands to run (default: every shipped hand)")
     args = ap.parse_args()
-    hand = load_hand("armar3_right")
-    rows, out = [], {"hand": hand.name, "poses_per_object": args.poses, "seed": args.seed,
-                     "machine": platform.processor() or platform.machine(), "objects": {}}
-    for oi, (name, (model, surface)) in enumerate(objects(not args.no_mug).items()):
+    names = args.hands or list_hands()
+    names = sorted(names, key=lambda n: (n != "armar3_right", n))
+    out = {"poses_per_object": args.poses, "seed": args.seed,
+           "machine": platform.processor() or platform.machine(), "hands": {}}
+    for name in names:
+        entry = bench_hand(load_hand(name), objects(not args.no_mug), args)  # fresh object models per scene
+        out["hands"][name] = entry
+        if name == "armar3_right" or "objects" not in out:
+            out["hand"], out["objects"] = name, entry["objects"]
+    print("\nper hand, mean over objects (ms per closing):")
+    print(f"{'hand':<20}{'naive':>9}{'single':>9}{'batch':>9}{'x single':>9}{'x batch':>8}")
+    for name, e in out["hands"].items():
+        print(f"{name:<20}{e['naive_ms']:>9.2f}{e['engine_single_ms']:>9.3f}{e['engine_batch_ms']:>9.3f}"
+              f"{e['naive_ms'] / e['engine_single_ms']:>8.1f}x{e['naive_ms'] / e['engine_batch_ms']:>7.1f}x")
+    path = atomic_write_json(paths.results_dir() / "benchmarks" / "closing.json", out)
+    print(f"wrote {path}")
+
+
+def bench_hand(hand, objs, args) -> dict:
+    """The table of one hand: per object, times and agreement; plus the means over objects."""
+    rows, out = [], {"objects": {}}
+    for oi, (name, (model, surface)) in enumerate(objs.items()):
         scene = HandScene(hand, model)
         rng = np.random.default_rng([args.seed, oi])
         poses = []
@@ -103,6 +123,10 @@ def main() -> None:
                  "mean_contacts": float(np.mean([len(r.contacts) for r in res["naive"][1]]))}
         out["objects"][name] = entry
         rows.append((name, entry))
+    for key in ("naive_ms", "engine_single_ms", "engine_batch_ms"):
+        out[key] = float(np.mean([e[key] for e in out["objects"].values()]))
+    out["joints"], out["actors"], out["couplings"] = len(hand.joints), len(hand.actors), len(hand.couplings)
+    out["hand_collision_geoms"] = int(len(scene.hand_geoms))
     print(f"closing benchmark: {hand.name}, {args.poses} random approach poses per object, seed {args.seed}")
     print(f"{'object':<24}{'naive ms':>9}{'single ms':>10}{'batch ms':>9}{'x single':>9}{'x batch':>8}"
           f"{'identical':>10}{'max dp':>8}{'max dn':>9}{'checks/queries':>16}")
@@ -111,8 +135,7 @@ def main() -> None:
               f"{e['speedup_single']:>8.1f}x{e['speedup_batch']:>7.1f}x"
               f"{min(e['identical_single'], e['identical_batch']) * 100:>9.1f}%{e['max_point_diff_m']:>8.0e}"
               f"{e['max_normal_diff']:>9.0e}{e['naive_collision_checks']:>9.0f}/{e['engine_mujoco_queries']:<6.0f}")
-    path = atomic_write_json(paths.results_dir() / "benchmarks" / "closing.json", out)
-    print(f"wrote {path}")
+    return out
 
 
 if __name__ == "__main__":

@@ -27,6 +27,7 @@ import numpy as np
 from graspbench.sim.scene import OBJECT, STATIC, HandScene
 
 _HINGE, _SLIDE = int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE)
+MAX_HULL_POINTS = 64  # a mesh geom with more convex-hull vertices is bounded by its box's 8 corners
 
 
 class EngineUnsupported(RuntimeError):
@@ -214,19 +215,33 @@ class ClosingEngine:
         self._build_hulls(m, scene)
 
     def _build_hulls(self, m, scene: HandScene) -> None:
-        """Per hand and object geom, points in its frame whose convex hull contains it: a mesh's
-        vertices; the corners of a primitive's local bounding box (an over-estimate is a valid bound)."""
+        """Per hand and object geom, points in its frame whose convex hull contains it: a mesh's convex
+        hull vertices, or where those are more than `MAX_HULL_POINTS` (Menagerie meshes have
+        thousands) the corners of its bounding box (`geom_aabb`, geom frame); the corners of a
+        primitive's local bounding box. Any superset of the geom gives valid bounds: the kernel takes
+        maxima of convex functions (displacement, support) over these points."""
+        from scipy.spatial import ConvexHull, QhullError
+
         pts: list[np.ndarray] = []
         used = set(int(g) for g in scene.hand_geoms) | set(int(g) for g in scene.object_geoms)
+        corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=np.float64)
         for g in range(m.ngeom):
             if g not in used:
                 pts.append(np.zeros((0, 3)))
             elif m.geom_type[g] == mujoco.mjtGeom.mjGEOM_MESH:
                 i = int(m.geom_dataid[g])
-                pts.append(np.array(m.mesh_vert[m.mesh_vertadr[i]:m.mesh_vertadr[i] + m.mesh_vertnum[i]], dtype=np.float64))
+                v = np.array(m.mesh_vert[m.mesh_vertadr[i]:m.mesh_vertadr[i] + m.mesh_vertnum[i]], dtype=np.float64)
+                try:
+                    v = v[ConvexHull(v).vertices] if len(v) > 8 else v
+                except QhullError:  # flat or degenerate: keep every vertex
+                    pass
+                if len(v) > MAX_HULL_POINTS:
+                    box = np.array(m.geom_aabb[g], dtype=np.float64)
+                    v = box[:3] + corners * box[3:]
+                pts.append(v)
             else:
                 half = _primitive_half_extents(int(m.geom_type[g]), m.geom_size[g], float(m.geom_rbound[g]))
-                pts.append(np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * half)
+                pts.append(corners * half)
         self.geom_vert_ptr = np.cumsum([0] + [len(p) for p in pts]).astype(np.int64)
         self.geom_vert = np.concatenate(pts).reshape(-1, 3) if pts else np.zeros((0, 3))
 
