@@ -475,12 +475,34 @@ def _separated_link_pairs(hand: HandSpec) -> set[frozenset[str]]:
             if any(x is None for x in axes):
                 continue
             u = axes[0] / np.linalg.norm(axes[0])
-            if any(abs(abs(float(x @ u)) - 1.0) > 1e-9 for x in axes):
+            dev = [float(np.linalg.norm(np.cross(x / np.linalg.norm(x), u))) for x in axes]
+            if max(dev) > 1e-3:
                 continue
+            # Axes a few 1e-6 off parallel (rounded quaternions, as in LEAP's model) let a link's extent
+            # along u drift: rotating by any angle about an axis at angle s from u moves a point's
+            # u-coordinate by at most 3·s·r (r: its distance from the axis), and the drifts of a chain
+            # add up (each later axis is at most the accumulated deviation off u).
+            reach = max(_reach(m, d, ba, jb) for jb in (ba, bb)) + max(_reach(m, d, bb, jb) for jb in (ba, bb))
+            drift = 3.0 * sum(np.cumsum(dev)) * reach
             (la, ha), (lb, hb) = extent(ba, u), extent(bb, u)
-            if ha < lb - 1e-6 or hb < la - 1e-6:
+            if ha < lb - 1e-6 - drift or hb < la - 1e-6 - drift:
                 out.add(frozenset((a, b)))
     return out
+
+
+def _reach(m, d, b: int, chain_of: int) -> float:
+    """Largest distance (m) from any joint anchor above body `chain_of` to any point of body `b`'s
+    geoms (bounding spheres) at the open configuration: a bound on the lever arm of any of those joints."""
+    anchors = []
+    c = chain_of
+    while c > 0:
+        anchors += [d.xanchor[j] for j in range(m.body_jntadr[c], m.body_jntadr[c] + m.body_jntnum[c])]
+        c = int(m.body_parentid[c])
+    if not anchors:
+        return 0.0
+    geoms = range(m.body_geomadr[b], m.body_geomadr[b] + m.body_geomnum[b])
+    return max((float(np.linalg.norm(d.geom_xpos[g] - x)) + float(m.geom_rbound[g]) for g in geoms for x in anchors),
+               default=0.0)
 
 
 def _interaction_groups(hand: HandSpec, separated: set[frozenset[str]]) -> list[list[int]]:
