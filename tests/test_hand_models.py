@@ -282,3 +282,41 @@ def test_a_power_grasp_centre_inside_the_hand_is_named(tmp_path):
 @pytest.mark.parametrize("hand_name", HANDS)
 def test_shipped_power_grasp_centres_are_free(hand_name):
     check_power_grasp_center(load_hand(hand_name))
+
+
+def test_box_box_penetration_matches_mj_collision_with_its_post_filter():
+    """The kernel's box-box answer (collider + MuJoCo's post-filter) against mj_collision itself, on
+    random poses and on deep overlaps of aligned boxes. (With mujoco 4.0.1 the filter removed no
+    contact in these cases; the kernel applies it so that it agrees wherever it does.)"""
+    from graspbench.sim import mjffi
+    from graspbench.sim.engine import collider_order
+    from graspbench.sim.kernel import _collider_penetrates
+
+    xml = """<mujoco><option><flag gravity="disable"/></option><worldbody>
+      <body name="a"><freejoint/><geom name="a" type="box" size="0.03 0.02 0.01"/></body>
+      <body name="b"><freejoint/><geom name="b" type="box" size="0.02 0.025 0.015"/></body>
+    </worldbody></mujoco>"""
+    m = mujoco.MjModel.from_xml_string(xml)
+    d = mujoco.MjData(m)
+    f1, f2 = collider_order(m, 0, 1)
+    fn = mjffi.collision_function(int(m.geom_type[f1]), int(m.geom_type[f2]))
+    outside = mjffi.address("mju_outsideBox")
+    con = np.zeros((mjffi.MAXCONPAIR, mjffi.PRECONTACT_DOUBLES))
+    scratch, good = np.zeros(3), np.zeros(mjffi.MAXCONPAIR, dtype=np.bool_)
+    rng = np.random.default_rng(0)
+    cases = []
+    for _ in range(300):
+        q = rng.normal(size=4)
+        cases.append((rng.uniform(-0.04, 0.04, 3), q / np.linalg.norm(q)))
+    for k in range(20):  # aligned, one deep inside the other
+        cases.append((rng.uniform(-0.004, 0.004, 3), np.array([1.0, 0, 0, 0])))
+    for t, quat in cases:
+        d.qpos[:] = [0, 0, 0, 1, 0, 0, 0, *t, *quat]
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_collision(m, d)
+        ref = bool((d.contact.dist[:d.ncon] < 0).any())
+        got = _collider_penetrates(fn, m._address, d._address, con, con.ctypes.data, f1, f2, 0.0, 1, outside,
+                                   np.array(m.geom_size), scratch, scratch.ctypes.data, d.geom_xpos.ctypes.data,
+                                   d.geom_xmat.ctypes.data, good)
+        assert got == ref, (t, quat)
+    assert sum(1 for t, q in cases if np.abs(t).max() < 0.005) >= 20  # deep overlaps were among them
