@@ -17,6 +17,11 @@ links penetrate the object). Per pair, cheapest first:
    (`mjCOLLISIONFUNC`, called as `mj_collideGeoms` calls it: geoms ordered by type, the pair's
    margin) — the reference's own computation, bit for bit.
 
+A step of a joint also rewrites its coupled joints (`graspbench.hands.couplings.apply_followers`,
+the reference's own function), and the distance charges include them (each weighted by its
+coupling's gain bound). A box-box pair's collider answer goes through MuJoCo's box-box post-filter
+(`_collider_penetrates`), and such a pair is never declared penetrating from a distance alone.
+
 Whole checks are skipped while every pair of the actor is certainly clear for the coming
 iterations (each joint steps at most once per iteration). Contacts are computed at the final joints
 after `mj_kinematics`, with the reference's `mj_geomDistance` calls; a touching pair (distance
