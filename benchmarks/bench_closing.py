@@ -7,9 +7,11 @@ point, random roll, retreat until free), each closed by the naive loop one pose 
 engine's batch contract over all poses (as robustness calls it). Prints the time per closing, the
 ratios, and the agreement with the reference (identical joints; same touching links; largest contact
 point and normal difference). Writes results/benchmarks/closing.json: ARMAR-III's table at the top
-level (`hand`, `objects`, as before) and every hand's under `hands`.
+level (`hand`, `objects`, as before) and every hand's under `hands`, with its evaluation time per
+grasp: `evaluate_robustness` (the simox protocol, `--robustness` perturbations) of three approach
+grasps on the box that touch it, engine vs naive, same run.
 
-    python benchmarks/bench_closing.py [--poses 200] [--seed 0] [--no-mug] [--hands NAME ...]
+    python benchmarks/bench_closing.py [--poses 200] [--seed 0] [--no-mug] [--hands NAME ...] [--robustness 100]
 """
 
 from __future__ import annotations
@@ -62,6 +64,7 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--no-mug", action="store_true", help="skip the YCB mug (needs its convex decomposition)")
     ap.add_argument("--hands", nargs="*", default=None, help="hands to run (default: every shipped hand)")
+    ap.add_argument("--robustness", type=int, default=100, help="perturbations per grasp of the evaluation timing")
     args = ap.parse_args()
     names = args.hands or list_hands()
     names = sorted(names, key=lambda n: (n != "armar3_right", n))
@@ -69,16 +72,49 @@ def main() -> None:
            "machine": platform.processor() or platform.machine(), "hands": {}}
     for name in names:
         entry = bench_hand(load_hand(name), objects(not args.no_mug), args)  # fresh object models per scene
+        entry["evaluation"] = bench_evaluation(load_hand(name), args)
         out["hands"][name] = entry
         if name == "armar3_right" or "objects" not in out:
             out["hand"], out["objects"] = name, entry["objects"]
     print("\nper hand, mean over objects (ms per closing):")
-    print(f"{'hand':<20}{'naive':>9}{'single':>9}{'batch':>9}{'x single':>9}{'x batch':>8}")
+    print(f"{'hand':<20}{'naive':>9}{'single':>9}{'batch':>9}{'x single':>9}{'x batch':>8}"
+          f"{'eval/grasp naive ms':>21}{'engine ms':>10}")
     for name, e in out["hands"].items():
+        ev = e["evaluation"]
         print(f"{name:<20}{e['naive_ms']:>9.2f}{e['engine_single_ms']:>9.3f}{e['engine_batch_ms']:>9.3f}"
-              f"{e['naive_ms'] / e['engine_single_ms']:>8.1f}x{e['naive_ms'] / e['engine_batch_ms']:>7.1f}x")
+              f"{e['naive_ms'] / e['engine_single_ms']:>8.1f}x{e['naive_ms'] / e['engine_batch_ms']:>7.1f}x"
+              f"{ev['naive_ms_per_grasp']:>21.1f}{ev['engine_ms_per_grasp']:>10.1f}")
     path = atomic_write_json(paths.results_dir() / "benchmarks" / "closing.json", out)
     print(f"wrote {path}")
+
+
+def bench_evaluation(hand, args) -> dict:
+    """Evaluation time per grasp: `evaluate_robustness` of three box grasps that touch, both methods."""
+    from graspbench.evaluation import GraspScorer, evaluate_robustness
+
+    model, surface = objects(False)["box_60x50x120mm"]
+    scene = HandScene(hand, model)
+    scorer = GraspScorer("simox", surface.vertices, surface.faces)
+    rng = np.random.default_rng([args.seed, 99])
+    grasps = []
+    while len(grasps) < 3:
+        pts, faces = trimesh.sample.sample_surface(surface, 1, seed=int(rng.integers(2**31)))
+        T, _ = surface_approach(scene, pts[0], surface.face_normals[faces[0]], rng.uniform(0, 2 * np.pi))
+        if T is not None:
+            scene.set_gcp_pose(T)
+            if close_hand(scene).contacts:
+                grasps.append(T)
+    evaluate_robustness(scene, scorer, grasps[0], n=4)  # compile outside the timing
+    out = {"grasps": len(grasps), "perturbations": args.robustness}
+    res = {}
+    for method in ("naive", "engine"):
+        t0 = time.perf_counter()
+        res[method] = [evaluate_robustness(scene, scorer, T, n=args.robustness, seed=i, method=method).to_dict()
+                       for i, T in enumerate(grasps)]
+        out[f"{method}_ms_per_grasp"] = (time.perf_counter() - t0) / len(grasps) * 1e3
+    out["identical"] = res["naive"] == res["engine"]
+    out["speedup"] = out["naive_ms_per_grasp"] / out["engine_ms_per_grasp"]
+    return out
 
 
 def bench_hand(hand, objs, args) -> dict:

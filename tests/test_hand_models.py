@@ -247,6 +247,11 @@ def test_collision_body_neither_static_nor_moved_is_named(tmp_path):
     _err(folder, "hand.toml", "static_links", "'mount'", "'mount'", "collision geometry")
 
 
+def test_collision_geoms_in_the_worldbody_are_named(tmp_path):
+    folder = toy_hand(tmp_path, xml=TOY_XML.replace('<worldbody>', '<worldbody><geom name="loose" size="0.01 0.01 0.01"/>'))
+    _err(folder, "toy.xml", "'loose'", "<worldbody>")
+
+
 def test_unsupported_joint_types_are_named(tmp_path):
     folder = toy_hand(tmp_path, xml=TOY_XML.replace('<body name="mount" pos="0.01 -0.02 0.007" quat="0.5 0.5 -0.5 0.5">',
                                                     '<body name="mount" pos="0.01 -0.02 0.007" quat="0.5 0.5 -0.5 0.5"><freejoint name="float"/>'))

@@ -542,6 +542,10 @@ def _check_every_collision_body(model, static, actor_links, couplings, actor_joi
     for link in static:
         if link in actor_links:
             raise err("static_links", f"{link!r} is moved by an actor, so it is not static")
+    world = _collision_geoms(model, 0)
+    if world:
+        raise err(where, f"geoms {[_geom_label(model, g) for g in world]} sit directly in <worldbody>: put "
+                         "them in a body (the base body) so that they move with the hand")
     for b in range(1, model.nbody):
         name = mujoco.mj_id2name(model, B, b)
         geoms = _collision_geoms(model, b)
