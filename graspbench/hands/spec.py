@@ -63,6 +63,8 @@ import numpy as np
 
 from graspbench import paths
 from graspbench.errors import SpecError
+from graspbench.hands.validate import (check_closed_chains, check_collision_bodies, check_joint_types,
+                                       collision_geoms)
 
 _TOP_KEYS = {
     "name", "description", "mjcf", "urdf", "base_body", "gcp_site", "tcp_site", "approach_axis",
@@ -431,7 +433,7 @@ def _load_hand_cached(manifest: Path, _stamp: tuple) -> HandSpec:
     if not isinstance(raw_couplings, list):
         raise err("couplings", "must be an array of tables: [[couplings]]")
     couplings = read_couplings(model, raw_couplings, sorted(seen), source_file.name, err)
-    _check_joint_types(model, source_file.name, err)
+    check_joint_types(model, source_file.name, err)
     jid = lambda n: mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, n)  # noqa: E731
     actors = [ActorSpec(a.name, a.joints, _moved_links(model, [jid(j.name) for j in a.joints] + [
         jid(c.joint) for c in couplings if c.root in {j.name for j in a.joints}])) for a in actors]
@@ -442,8 +444,8 @@ def _load_hand_cached(manifest: Path, _stamp: tuple) -> HandSpec:
                 raise err("actors", f"link {link!r} is moved by two actors, {owners[link]!r} and {a.name!r}")
             owners[link] = a.name
     actor_links = set(owners)
-    _check_closed_chains(model, seen | {c.joint for c in couplings}, source_file.name, err)
-    _check_every_collision_body(model, static, actor_links, couplings, sorted(seen), source_file.name, err)
+    check_closed_chains(model, seen | {c.joint for c in couplings}, source_file.name, err)
+    check_collision_bodies(model, static, actor_links, couplings, sorted(seen), source_file.name, err)
     visual_groups = _visual_groups(model, raw, err)
     collides: dict[str, frozenset[str]] = {link: frozenset(_COLLISION_GROUPS) for link in actor_links}
     for link, groups in raw.get("collision", {}).items():
@@ -498,12 +500,6 @@ def _count(model: mujoco.MjModel, obj) -> int:
             mujoco.mjtObj.mjOBJ_SITE: model.nsite}[obj]
 
 
-def _collision_geoms(model: mujoco.MjModel, b: int) -> list[int]:
-    """Geoms of body `b` that take part in collisions (contype or conaffinity set)."""
-    return [g for g in range(model.body_geomadr[b], model.body_geomadr[b] + model.body_geomnum[b])
-            if model.geom_contype[g] or model.geom_conaffinity[g]]
-
-
 def _moved_links(model: mujoco.MjModel, joint_ids: list[int]) -> tuple[str, ...]:
     """Names of bodies with collision geometry that move with any of `joint_ids` (their bodies and
     descendants)."""
@@ -513,94 +509,9 @@ def _moved_links(model: mujoco.MjModel, joint_ids: list[int]) -> tuple[str, ...]
         c = b
         while c > 0 and c not in roots:
             c = int(model.body_parentid[c])
-        if c in roots and _collision_geoms(model, b):
+        if c in roots and collision_geoms(model, b):
             moved.append(mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, b))
     return tuple(moved)
-
-
-_JOINT_TYPE_NAMES = {int(mujoco.mjtJoint.mjJNT_FREE): "free", int(mujoco.mjtJoint.mjJNT_BALL): "ball",
-                     int(mujoco.mjtJoint.mjJNT_SLIDE): "slide", int(mujoco.mjtJoint.mjJNT_HINGE): "hinge"}
-
-
-def _check_joint_types(model: mujoco.MjModel, where: str, err) -> None:
-    """Hands have hinge and slide joints only: the scene places the hand by its own free joint."""
-    for j in range(model.njnt):
-        kind = int(model.jnt_type[j])
-        if kind in (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE)):
-            continue
-        name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, j) or "(unnamed)"
-        body = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, int(model.jnt_bodyid[j]))
-        hint = ("graspbench places the hand with its own free joint: remove it from the model"
-                if kind == int(mujoco.mjtJoint.mjJNT_FREE) else "only hinge and slide joints are supported")
-        raise err(where, f"joint {name} of body {body!r} is a {_JOINT_TYPE_NAMES.get(kind, kind)} joint; {hint}")
-
-
-def _check_every_collision_body(model, static, actor_links, couplings, actor_joints, where, err) -> None:
-    """Every body with collision geometry is a static link or moved by an actor (or a coupled joint);
-    a static link is not moved by an actor."""
-    B = mujoco.mjtObj.mjOBJ_BODY
-    for link in static:
-        if link in actor_links:
-            raise err("static_links", f"{link!r} is moved by an actor, so it is not static")
-    world = _collision_geoms(model, 0)
-    if world:
-        raise err(where, f"geoms {[_geom_label(model, g) for g in world]} sit directly in <worldbody>: put "
-                         "them in a body (the base body) so that they move with the hand")
-    for b in range(1, model.nbody):
-        name = mujoco.mj_id2name(model, B, b)
-        geoms = _collision_geoms(model, b)
-        if not geoms or name in static or name in actor_links:
-            continue
-        gnames = [_geom_label(model, g) for g in geoms]
-        above = []
-        c = b
-        while c > 0:
-            above += [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, j)
-                      for j in range(model.body_jntadr[c], model.body_jntadr[c] + model.body_jntnum[c])]
-            c = int(model.body_parentid[c])
-        why = (f"it hangs on joint(s) {above} that no actor drives" if above else "it has no joint")
-        raise err("static_links", f"body {name!r} of {where} has collision geometry (geoms {gnames}) but is "
-                                  f"neither a static link nor moved by an actor ({why}): add it to "
-                                  "`static_links`, or drive (or couple) its joint")
-
-
-def _geom_label(model, g: int) -> str:
-    """A geom's name, or for an unnamed one its type and place in its body ("box #2 of its body")."""
-    name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, g) or ""
-    if name and not name.startswith("//unnamed"):
-        return name
-    kind = mujoco.mjtGeom(int(model.geom_type[g])).name.removeprefix("mjGEOM_").lower()
-    return f"unnamed {kind} #{g - int(model.body_geomadr[model.geom_bodyid[g]])} of its body"
-
-
-def _check_closed_chains(model, moving: set[str], where: str, err) -> None:
-    """A `<connect>`/`<weld>` equality between two bodies closes a kinematic chain: every joint on it
-    that moves while closing must be an actor joint or coupled (closing moves joints, not constraints)."""
-    B, J = mujoco.mjtObj.mjOBJ_BODY, mujoco.mjtObj.mjOBJ_JOINT
-    for e in range(model.neq):
-        if int(model.eq_type[e]) not in (int(mujoco.mjtEq.mjEQ_CONNECT), int(mujoco.mjtEq.mjEQ_WELD)) or not model.eq_active0[e]:
-            continue
-        b1, b2 = int(model.eq_obj1id[e]), int(model.eq_obj2id[e])
-
-        def chain(b):
-            out = []
-            while b > 0:
-                out.append(b)
-                b = int(model.body_parentid[b])
-            return out
-
-        c1, c2 = chain(b1), chain(b2)
-        path = set(c1) ^ set(c2)
-        joints = [mujoco.mj_id2name(model, J, j) for b in path
-                  for j in range(model.body_jntadr[b], model.body_jntadr[b] + model.body_jntnum[b])]
-        if any(j in moving for j in joints):
-            free = sorted(j for j in joints if j not in moving)
-            if free:
-                kind = "connect" if model.eq_type[e] == mujoco.mjtEq.mjEQ_CONNECT else "weld"
-                raise err("couplings", f"{where}: <{kind} body1={mujoco.mj_id2name(model, B, b1)!r} "
-                                       f"body2={mujoco.mj_id2name(model, B, b2)!r}> closes a chain through "
-                                       f"joints {free} that neither an actor nor a coupling moves: declare "
-                                       "them under [[couplings]] (see docs/hands.md)")
 
 
 def _visual_groups(model: mujoco.MjModel, raw: dict, err) -> tuple[int, ...]:

@@ -149,7 +149,6 @@ class HandScene:
 
         actor_of = {link: i for i, a in enumerate(hand.actors) for link in a.links}
         link_of_body = {int(m.body(b.full_identifier).id): b.name for b in self._hand_model.find_all("body")}
-        self.hand_body_ids = np.array(sorted(link_of_body), dtype=np.int64)
         self.link_of_geom: dict[int, str] = {}
         owner = np.full(m.ngeom, IGNORED, dtype=np.int64)
         checks_static = np.zeros(m.ngeom, dtype=bool)
