@@ -479,10 +479,10 @@ def _separated_link_pairs(hand: HandSpec) -> set[frozenset[str]]:
                 continue
             # Axes a few 1e-6 off parallel (rounded quaternions, as in LEAP's model) let a link's extent
             # along u drift: rotating by any angle about an axis at angle s from u moves a point's
-            # u-coordinate by at most 3·s·r (r: its distance from the axis), and the drifts of a chain
-            # add up (each later axis is at most the accumulated deviation off u).
+            # u-coordinate by at most 3·s·r (r: its distance from a point of the axis) and turns any
+            # later axis by at most 2.5·s further off u; the drifts of a chain add up.
             reach = max(_reach(m, d, ba, jb) for jb in (ba, bb)) + max(_reach(m, d, bb, jb) for jb in (ba, bb))
-            drift = 3.0 * sum(np.cumsum(dev)) * reach
+            drift = 3.0 * sum(x + 2.5 * sum(dev[:k]) for k, x in enumerate(dev)) * reach
             (la, ha), (lb, hb) = extent(ba, u), extent(bb, u)
             if ha < lb - 1e-6 - drift or hb < la - 1e-6 - drift:
                 out.add(frozenset((a, b)))
