@@ -96,10 +96,13 @@ def bench_evaluation(hand, args) -> dict:
     scene = HandScene(hand, model)
     scorer = GraspScorer("simox", surface.vertices, surface.faces)
     rng = np.random.default_rng([args.seed, 99])
-    grasps = []
+    grasps, tries, q_open = [], 0, np.zeros(len(hand.joints))
     while len(grasps) < 3:
+        tries += 1
+        if tries > 1000:
+            raise RuntimeError(f"{hand.name}: no approach on the box touches it in 1000 tries")
         pts, faces = trimesh.sample.sample_surface(surface, 1, seed=int(rng.integers(2**31)))
-        T, _ = surface_approach(scene, pts[0], surface.face_normals[faces[0]], rng.uniform(0, 2 * np.pi))
+        T, _ = surface_approach(scene, pts[0], surface.face_normals[faces[0]], rng.uniform(0, 2 * np.pi), q=q_open)
         if T is not None:
             scene.set_gcp_pose(T)
             if close_hand(scene).contacts:
