@@ -47,7 +47,7 @@ def save_panels(path: str | Path, images, titles, suptitle: str | None = None) -
     if suptitle:
         fig.suptitle(suptitle, fontsize=12)
     fig.tight_layout()
-    return save_figure(fig, path)
+    return save_figure(fig, path, bbox_inches="tight", pad_inches=0.08)  # two-line titles stay whole
 
 
 def save_figure(fig, path: str | Path, **savefig_kwargs) -> Path:
