@@ -198,6 +198,44 @@ def test_2f85_pads_stay_parallel_and_both_touch_the_ball():
         np.testing.assert_allclose(d.xmat[p].reshape(3, 3), R, atol=1e-4)
 
 
+def test_2f85_fingers_close_independently_on_an_off_centre_box():
+    """`uncouple` releases the MJCF's left/right driver equality: each finger is an actor and closes
+    until its own pad touches, so a box 12 mm off the centre line is touched by both pads (with the
+    equality, closing stopped at the first pad). An `uncouple` entry that names no equality is an error."""
+    import trimesh
+
+    from graspbench.sim.scene import convex_parts_object
+
+    hand = load_hand("robotiq_2f85")
+    assert [a.name for a in hand.actors] == ["left", "right"]
+    box = trimesh.creation.box(extents=[0.03, 0.03, 0.03])
+    scene = HandScene(hand, convex_parts_object("box", [box]))
+    T = np.eye(4)
+    # move the box off the pads' centre line: the GCP pose shifted along each of its axes in turn
+    for axis in range(3):
+        T2 = T.copy()
+        T2[:3, 3] = 0.012 * np.eye(3)[axis]
+        scene.set_gcp_pose(T2)
+        r = close_hand(scene)
+        if r.initial_collision:
+            continue
+        if {"left_pad", "right_pad"} & r.touching_links:
+            assert {"left_pad", "right_pad"} <= r.touching_links, (axis, r.touching_links)
+            assert abs(r.q[0] - r.q[1]) > 1e-3  # the fingers stopped at different angles
+            break
+    else:
+        raise AssertionError("no offset along a GCP axis brought a pad onto the box")
+
+
+def test_uncouple_must_name_an_equality(tmp_path):
+    src = load_hand("robotiq_2f85").folder
+    dst = tmp_path / "robotiq_2f85"
+    shutil.copytree(src, dst)
+    toml = dst / "hand.toml"
+    toml.write_text(toml.read_text().replace('uncouple = ["right_driver_joint"]', 'uncouple = ["left_follower"]'))
+    _err(dst, "uncouple", "left_follower", "no active <equality joint>")
+
+
 def test_2f85_couplings_satisfy_the_four_bar_constraints():
     """The fitted couplings keep each finger's <connect> equality satisfied over the driver's range."""
     hand = load_hand("robotiq_2f85")
@@ -205,7 +243,7 @@ def test_2f85_couplings_satisfy_the_four_bar_constraints():
     d = mujoco.MjData(m)
     scene = HandScene(hand, None)
     for th in np.linspace(0, 0.9, 10):
-        scene.set_joints([th])
+        scene.set_joints([th, th])
         hand_q = {j: scene.data.qpos[scene.model.jnt_qposadr[scene._hand_id("joint", j)]]
                   for j in [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, k) for k in range(m.njnt)]}
         for k in range(m.njnt):

@@ -4,7 +4,9 @@ A coupling says `y = y0 + sum_k c_k·(x - x0)^k` (MuJoCo's `<equality><joint pol
 `x0`, `y0` the joints' reference values), clamped to the follower's range. They come from three
 places, in this order (`read_couplings`):
 
-1. the MJCF's active `<equality><joint joint1 joint2 polycoef>`: joint1 follows joint2;
+1. the MJCF's active `<equality><joint joint1 joint2 polycoef>`: joint1 follows joint2 — unless the
+   manifest's `uncouple` names one of its joints (a self-centring gripper whose mirrored fingers are
+   closed as independent actors, each until its own contact);
 2. the MJCF's actuated fixed tendons (`<tendon><fixed>` driven by an actuator) with one member that
    an actor drives and members no actor drives: each such member follows with the coefficient ratio,
    an equal share of the tendon length (`c_k·q_k = c_d·q_d`; the Shadow Hand's J1/J2);
@@ -61,11 +63,13 @@ def gain_bound(polycoef, x0: float, lo: float, hi: float) -> float:
     return best * (1 + 1e-9) + 1e-12
 
 
-def read_couplings(model: mujoco.MjModel, manifest_entries: list, actor_joints: list[str], where: str, err):
+def read_couplings(model: mujoco.MjModel, manifest_entries: list, actor_joints: list[str], where: str, err,
+                   uncouple: tuple[str, ...] = ()):
     """Every coupling of the hand, drivers before followers (see the module docstring).
 
     `actor_joints`: the joints the actors drive; `where`: the model file's name for messages; `err(entry,
-    message)` makes the `SpecError`. Returns a tuple of `graspbench.hands.spec.CouplingSpec`."""
+    message)` makes the `SpecError`; `uncouple`: joints whose MJCF `<equality joint>` is not a coupling
+    for closing (each must be in one). Returns a tuple of `graspbench.hands.spec.CouplingSpec`."""
     from graspbench.hands.spec import CouplingSpec
 
     J = mujoco.mjtObj.mjOBJ_JOINT
@@ -81,10 +85,16 @@ def read_couplings(model: mujoco.MjModel, manifest_entries: list, actor_joints: 
             raise err(entry, f"joint {follower!r} is coupled twice: by {raw[follower][2]} and by {origin}")
         raw[follower] = (driver, tuple(float(x) for x in coef), origin)
 
-    for e in range(model.neq):
-        if int(model.eq_type[e]) != int(mujoco.mjtEq.mjEQ_JOINT) or not model.eq_active0[e]:
-            continue
+    joint_eqs = [e for e in range(model.neq)
+                 if int(model.eq_type[e]) == int(mujoco.mjtEq.mjEQ_JOINT) and model.eq_active0[e]]
+    in_eqs = {jname(int(j)) for e in joint_eqs for j in (model.eq_obj1id[e], model.eq_obj2id[e]) if j >= 0}
+    for n in uncouple:
+        if n not in in_eqs:
+            raise err("uncouple", f"joint {n!r} is in no active <equality joint> of {where}: nothing to uncouple")
+    for e in joint_eqs:
         j1, j2 = int(model.eq_obj1id[e]), int(model.eq_obj2id[e])
+        if {jname(j1), jname(j2) if j2 >= 0 else None} & set(uncouple):
+            continue
         coef = np.array(model.eq_data[e, :5], dtype=float)
         origin = f"{where} <equality joint joint1={jname(j1)!r} joint2={jname(j2) if j2 >= 0 else None!r}>"
         if j2 < 0:

@@ -72,7 +72,7 @@ from graspbench.hands.validate import (check_closed_chains, check_collision_bodi
 _TOP_KEYS = {
     "name", "description", "mjcf", "urdf", "base_body", "gcp_site", "tcp_site", "approach_axis",
     "static_links", "closing_step", "actors", "collision", "preshapes", "sites", "source", "license",
-    "power_grasp_center", "protocol", "min_quality", "couplings", "visual_groups", "view_direction",
+    "power_grasp_center", "protocol", "min_quality", "couplings", "uncouple", "visual_groups", "view_direction",
 }
 # `hands show`'s camera direction (base frame, from the ball towards the camera): azimuth -35°,
 # elevation -15° when the base frame is the world frame
@@ -437,7 +437,10 @@ def _load_hand_cached(manifest: Path, _stamp: tuple) -> HandSpec:
     raw_couplings = raw.get("couplings", [])
     if not isinstance(raw_couplings, list):
         raise err("couplings", "must be an array of tables: [[couplings]]")
-    couplings = read_couplings(model, raw_couplings, sorted(seen), source_file.name, err)
+    uncouple = raw.get("uncouple", [])
+    if not (isinstance(uncouple, list) and all(isinstance(n, str) for n in uncouple)):
+        raise err("uncouple", "must be a list of joint names")
+    couplings = read_couplings(model, raw_couplings, sorted(seen), source_file.name, err, tuple(uncouple))
     check_joint_types(model, source_file.name, err)
     jid = lambda n: mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, n)  # noqa: E731
     actors = [ActorSpec(a.name, a.joints, _moved_links(model, [jid(j.name) for j in a.joints] + [
