@@ -16,7 +16,7 @@ import warnings
 from pathlib import Path
 from typing import Any
 
-from graspbench.report import FC_FOOTNOTE, PAPER_MEAN, protocol_value, read_table, table_protocols
+from graspbench.report import PAPER_HAND, FC_FOOTNOTE, PAPER_MEAN, protocol_value, read_table, table_protocols
 
 PAPER_NAME = "paper (Schmidt et al. 2018)"
 # Tasks whose objects and protocol are the paper's, so the paper's mean belongs beside them.
@@ -47,7 +47,8 @@ def _row(path: Path, root: Path) -> dict[str, Any]:
         "avg force closure (colliding left out)": m.get("force_closure_valid"),
         "quality": m.get("quality"), "avpp": m.get("avpp"), "nominal fc": m.get("nominal_force_closure"),
         "epsilon": m.get("epsilon"), "failures": m.get("failures"),
-        "r vs paper (fc)": ((t.get("paper") or {}).get("agreement") or {}).get("force_closure"),
+        "r vs paper (fc)": (((t.get("paper") or {}).get("agreement") or {}).get("force_closure")
+                            if hand_of(task, meta) == PAPER_HAND else None),  # the paper's numbers are ARMAR-III's
         "protocols": " ".join(names),
         "commit": meta.get("commit"), "date": meta.get("date"), "source": str(path.relative_to(root)),
         "by_protocol": {},

@@ -121,6 +121,7 @@ PROTOCOL_METRICS: tuple[tuple[str, str, str, str], ...] = (
     ("quality", "Quality", "score", "quality"),
 )
 PAPER_UNDEFINED = "definition not given in the paper"
+PAPER_HAND = "armar3_right"  # the hand of the paper's Table I
 FC_FOOTNOTE = ("† The paper reports one Average Force Closure per object and does not say whether displaced copies "
                "that start in collision count as failures or are left out (" + PAPER_UNDEFINED + "); its value is "
                "shown beside both denominators.")
@@ -405,6 +406,10 @@ def markdown(table: dict, *, title: str, meta: dict) -> str:
     provenance."""
     cols = {c.key: c for c in COLUMNS}
     paper = table.get("paper", {})
+    # The paper's numbers are the ARMAR-III hand's: beside another hand's results they would mislead.
+    paper_hand = meta.get("hand", PAPER_HAND) == PAPER_HAND
+    if not paper_hand:
+        paper = {}
     p_obj, p_mean = paper.get("objects", {}), paper.get("mean", {})
     n_pert = meta.get("perturbations", "N")
     names = table_protocols(table, meta)
@@ -422,7 +427,7 @@ def markdown(table: dict, *, title: str, meta: dict) -> str:
         cells = [name]
         for k, pk in (("valid", "valid"), ("force_closure", "force_closure"), ("force_closure_valid", "force_closure"),
                       ("quality", "quality"), ("avpp", "avpp")):
-            kind = cols[k].kind
+            kind = "epsilon" if k == "quality" and not head_simox else cols[k].kind
             ours = _fmt(kind, row.get(k))
             if pk in with_paper:
                 cells.append(f"{ours} ({_fmt(kind, p[pk])})" if pk in p else f"{ours} (–)")
@@ -492,7 +497,8 @@ def markdown(table: dict, *, title: str, meta: dict) -> str:
         "",
         FC_FOOTNOTE,
         "",
-        *_agreement_md(table),
+        *(_agreement_md(table) if paper_hand else [f"The paper's values (ARMAR-III) are not shown: this run's hand is "
+                                                    f"`{meta.get('hand')}`.", ""]),
         f"## Table I — protocol `{head}`",
         "",
         _md_table(header, rows),

@@ -316,3 +316,18 @@ def test_paper_agreement_is_the_per_object_correlation():
     assert ag["objects"] == 6 and ag["force_closure"] == pytest.approx(expect, abs=1e-12)
     assert ag["valid"] is None  # constant: no correlation defined
     assert paper_agreement(rows, ["classical"])["force_closure"] is None  # the paper's numbers are Simox's
+
+
+def test_another_hands_table_does_not_show_the_papers_values():
+    """The paper's Table I is ARMAR-III's: beside another hand's run it is left out (cells, mean row,
+    agreement)."""
+    from graspbench.quality import get_protocol
+
+    t = aggregate(four_bleach(), n_boot=5)
+    meta = {"task": "t@parallel_gripper", "method": "m", "hand": "parallel_gripper", "perturbations": 4,
+            "protocol": "simox", "protocols": [get_protocol(n).to_dict() for n in ("simox", "classical", "soft")]}
+    md = markdown(t, title="gripper", meta=meta)
+    assert "(96%)" not in md and "paper (Schmidt et al. 2018, Simox)" not in md  # bleach's paper valid: 96%
+    assert "this run's hand is `parallel_gripper`" in md
+    armar = markdown(t, title="armar", meta=meta | {"hand": "armar3_right", "task": "t"})
+    assert "(96%)" in armar
