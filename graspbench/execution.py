@@ -25,6 +25,13 @@ in the DCNN:
   smallest k ≥ 0 such that k·step lies in no interval — the same answer as stepping, without
   re-testing (k ≤ max_distance / step; beyond it AVPP gives up and says so).
 
+  The intervals are computed by a compiled kernel (`_intervals_kernel`, numba) that walks each
+  point's planes and stops as soon as the interval is empty or ends before δ = 0 (it only shrinks);
+  `HandPolytopes.collision_intervals(..., method="numpy")` is the plain whole-array reference beside
+  it, and `tests/test_avpp_kernel.py` holds the two together (INTERVAL_TOL) for every shipped hand.
+  Menagerie meshes make hulls of thousands of faces (the 2F-85: 50 417 planes), where the reference
+  spent ~0.5 s per image.
+
 Conventions (DESIGN.md): depth `(H, W) float32, m, along the optical axis`, 0 = background; poses
 `(4, 4) float64`, camera frame (x right, y down, z forward), m.
 """
@@ -37,6 +44,7 @@ from typing import Any
 
 import mujoco
 import numpy as np
+from numba import njit
 
 from graspbench.errors import GraspbenchError
 from graspbench.methods.base import is_rigid_transform
@@ -205,13 +213,31 @@ class HandPolytopes:
         a = np.asarray(hand.approach_axis, dtype=np.float64)
         return cls(planes, np.array(centres), np.array(radii), links, a / np.linalg.norm(a), hand.name, preshape)
 
-    def collision_intervals(self, points, radii) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """For points `(N, 3)` (GCP frame, m) of radius `radii (N,)`: the back-off distances δ at which
-        each collides with each polytope, as intervals `[lo, hi]` (m). Returns `(lo, hi, polytope)` of
-        the non-empty intervals that reach δ >= 0."""
-        P = np.asarray(points, dtype=np.float64)
-        r = np.broadcast_to(np.asarray(radii, dtype=np.float64), (len(P),))
+    def __post_init__(self):
+        # the planes packed for the compiled kernel: rows of polytope i are flat[offsets[i]:offsets[i+1]]
+        sizes = [len(E) for E in self.planes]
+        self._flat = (np.ascontiguousarray(np.concatenate(self.planes), dtype=np.float64) if self.planes
+                      else np.zeros((0, 4)))
+        self._offsets = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
+
+    def collision_intervals(self, points, radii, method: str = "compiled") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """For points `(N, 3)` (GCP frame, m) of radius `radii (N,)` (m): the back-off distances δ
+        (m) at which each collides with each polytope, as intervals `[lo, hi]`. Returns
+        `(lo (K,), hi (K,), polytope (K,) int64)` of the non-empty intervals that reach δ >= 0, ordered
+        by polytope, then point. method: "compiled" (the kernel) or "numpy" (the reference); they
+        agree within INTERVAL_TOL on the same intervals."""
+        P = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 3)
+        r = np.ascontiguousarray(np.broadcast_to(np.asarray(radii, dtype=np.float64), (len(P),)))
         a = self.approach
+        if method == "compiled":
+            n = len(self.planes)
+            if n == 0 or len(P) == 0:
+                return np.zeros(0), np.zeros(0), np.zeros(0, dtype=np.int64)
+            return _intervals_kernel(P, r, np.ascontiguousarray(a, dtype=np.float64), self._flat, self._offsets,
+                                     np.ascontiguousarray(self.centres, dtype=np.float64).reshape(n, 3),
+                                     np.ascontiguousarray(self.radii, dtype=np.float64))
+        if method != "numpy":
+            raise ValueError(f"collision_intervals: method must be 'compiled' or 'numpy', got {method!r}")
         LO, HI, IDX = [], [], []
         for i, (E, c, rad) in enumerate(zip(self.planes, self.centres, self.radii)):
             # prefilter: distance from the point's path {p + δ a} to the polytope's bounding sphere
@@ -224,7 +250,7 @@ class HandPolytopes:
             Pn, rn = P[near], r[near]
             cj = rn[:, None] - (Pn @ E[:, :3].T + E[:, 3])  # need s_j δ <= c_j for every plane j
             s = E[:, :3] @ a
-            pos, neg, zero = s > 1e-12, s < -1e-12, np.abs(s) <= 1e-12
+            pos, neg, zero = s > PARALLEL_TOL, s < -PARALLEL_TOL, np.abs(s) <= PARALLEL_TOL
             hi = np.min(np.where(pos, cj / np.where(pos, s, 1.0), np.inf), axis=1)
             lo = np.max(np.where(neg, cj / np.where(neg, s, 1.0), -np.inf), axis=1)
             ok = (lo <= hi) & (hi >= 0)
@@ -238,11 +264,61 @@ class HandPolytopes:
             return np.zeros(0), np.zeros(0), np.zeros(0, dtype=np.int64)
         return np.concatenate(LO), np.concatenate(HI), np.concatenate(IDX)
 
-    def colliding_links(self, points, radii) -> list[str]:
+    def colliding_links(self, points, radii, method: str = "compiled") -> list[str]:
         """Links (sorted) whose polytopes contain a point at the current pose (δ = 0)."""
-        lo, hi, idx = self.collision_intervals(points, radii)
+        lo, hi, idx = self.collision_intervals(points, radii, method)
         hit = (lo <= 0) & (hi >= 0)
         return sorted({self.links[i] for i in idx[hit]})
+
+
+INTERVAL_TOL = 1e-12  # m: compiled vs numpy interval ends (the same formulas, other summation order)
+PARALLEL_TOL = 1e-12  # |n·a| below this: the plane is parallel to the approach (as the reference)
+
+
+@njit(cache=True)
+def _intervals_kernel(P, r, a, flat, offsets, centres, radii):
+    """`HandPolytopes.collision_intervals` compiled. P `(N, 3)`, r `(N,)`, a `(3,)`, flat `(ΣP_i, 4)`
+    plane rows, offsets `(n + 1,)`, centres `(n, 3)`, radii `(n,)` (GCP frame, m). Per point and
+    polytope: the line prefilter of the reference, then planes in order with an early exit once the
+    interval is empty or ends before 0 (lo only grows and hi only shrinks, so the answer is the
+    reference's)."""
+    N = P.shape[0]
+    n = offsets.shape[0] - 1
+    LO = np.empty(N * n)
+    HI = np.empty(N * n)
+    IDX = np.empty(N * n, dtype=np.int64)
+    k = 0
+    for i in range(n):
+        c0, c1, c2 = centres[i, 0], centres[i, 1], centres[i, 2]
+        for p in range(N):
+            q0, q1, q2 = P[p, 0] - c0, P[p, 1] - c1, P[p, 2] - c2
+            along = q0 * a[0] + q1 * a[1] + q2 * a[2]
+            perp2 = q0 * q0 + q1 * q1 + q2 * q2 - along * along
+            if perp2 > (radii[i] + r[p]) ** 2:
+                continue
+            lo, hi = -np.inf, np.inf
+            ok = True
+            for j in range(offsets[i], offsets[i + 1]):
+                nx, ny, nz, d = flat[j, 0], flat[j, 1], flat[j, 2], flat[j, 3]
+                cj = r[p] - (P[p, 0] * nx + P[p, 1] * ny + P[p, 2] * nz + d)
+                s = nx * a[0] + ny * a[1] + nz * a[2]
+                if s > PARALLEL_TOL:
+                    v = cj / s
+                    if v < hi:
+                        hi = v
+                elif s < -PARALLEL_TOL:
+                    v = cj / s
+                    if v > lo:
+                        lo = v
+                elif cj < 0:
+                    ok = False
+                if not ok or lo > hi or hi < 0:
+                    ok = False
+                    break
+            if ok:
+                LO[k], HI[k], IDX[k] = lo, hi, i
+                k += 1
+    return LO[:k].copy(), HI[:k].copy(), IDX[:k].copy()
 
 
 # ---------------------------------------------------------------------- AVPP
@@ -270,15 +346,16 @@ def depth_points(depth, camera, point_size: float = 0.5) -> tuple[np.ndarray, np
 
 
 def avpp(T_cam_gcp, points, radii, hand: HandPolytopes, *, step: float = 0.005,
-         max_distance: float = 0.30) -> AvppResult:
+         max_distance: float = 0.30, method: str = "compiled") -> AvppResult:
     """Move the hand at `T_cam_gcp` back along −approach until it is clear of the depth points.
 
     points `(N, 3)` camera frame and radii `(N,)` from `depth_points`. Exact for the step grid: the
-    result is the first k·step (k = 0, 1, …) at which no point is inside any hand polytope."""
+    result is the first k·step (k = 0, 1, …) at which no point is inside any hand polytope. method:
+    `HandPolytopes.collision_intervals`'s ("numpy" = the reference)."""
     T = np.asarray(T_cam_gcp, dtype=np.float64)
     R, t = T[:3, :3], T[:3, 3]
     P_gcp = (np.asarray(points, dtype=np.float64) - t) @ R
-    lo, hi, idx = hand.collision_intervals(P_gcp, radii)
+    lo, hi, idx = hand.collision_intervals(P_gcp, radii, method)
     at_start = (lo <= 0) & (hi >= 0)
     if not at_start.any():
         return AvppResult(T.copy(), False, 0.0, 0, True, [], len(P_gcp))
