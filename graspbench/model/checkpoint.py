@@ -122,7 +122,7 @@ def load_params(folder: str | Path, cfg: Config | None = None):
         return params
     if latest_step(folder) is None:
         raise CheckpointError(f"{folder}: neither {PARAMS_FILE} nor an orbax checkpoint under {CHECKPOINTS_DIR}/")
-    from graspbench.model.train import create_train_state
+    from graspbench.model.state import create_train_state
 
     abstract = jax.eval_shape(lambda: create_train_state(cfg))
     state, _ = restore(folder, abstract, keep=1)
