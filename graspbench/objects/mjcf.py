@@ -20,13 +20,9 @@ so the total is right even for a compiler that sets `inertiafromgeom="true"`; wi
 from __future__ import annotations
 
 import io
-from typing import TYPE_CHECKING
 
 import numpy as np
 import trimesh
-
-if TYPE_CHECKING:  # pragma: no cover
-    from graspbench.objects.asset import ObjectAsset
 
 VISUAL_GROUP = 2
 COLLISION_GROUP = 3
@@ -39,8 +35,13 @@ def _stl_bytes(vertices: np.ndarray, faces: np.ndarray) -> bytes:
     return buf.getvalue()
 
 
-def object_mjcf(asset: "ObjectAsset", model_name: str | None = None, rgba=(0.75, 0.6, 0.45, 1.0)):
+def object_mjcf(asset, model_name: str | None = None, rgba=(0.75, 0.6, 0.45, 1.0)):
     """Build the object's `dm_control.mjcf.RootElement` (see the module docstring for its layout).
+
+    asset: a `graspbench.objects.asset.ObjectAsset` (this module does not import it: the asset module
+    calls this one, `ObjectAsset.mjcf_model`), read for `name`, `spec.friction`, `mesh` (object frame,
+    m), `hulls` (list of `(V (n, 3) m, F (k, 3))`), `mass` (kg), `center_of_mass` `(3,)` m,
+    `inertia` `(3, 3)` kg·m² about the centre of mass, and `_model_assets` (its STL byte cache).
 
     Compiles alone: `mujoco.MjModel.from_xml_string(model.to_xml_string(), model.get_assets())`.
     """
