@@ -65,7 +65,7 @@ def run(args) -> dict:
             res = evaluate(task, spec, workers=args.workers, write_results=False, progress=_progress(task.name))
             _drop_lock_only(paths.results_dir() / task.name)  # evaluate's results-folder lock, nothing else
             cfg = EvaluationConfig.from_section(task.config["evaluation"])
-            key = evaluation_key(task, spec, method_fingerprint(method), code_version(method))
+            key = evaluation_key(task, spec, method_fingerprint(method, task.config["objects"]["eval"]), code_version(method))
             work = work_dir(task.name, method_slug(spec))
             objects = list(task.config["objects"]["eval"])
             chunks = [json.loads(chunk_path(work, o, s).read_text()) for o in objects

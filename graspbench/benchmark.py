@@ -459,10 +459,13 @@ class EvalResult:
     provenance: dict[str, Any] = field(default_factory=dict)
 
 
-def method_fingerprint(method) -> str:
-    """What identifies a method's behaviour across machines: a DCNN's parameter file digest, else its
-    description."""
+def method_fingerprint(method, objects=()) -> str:
+    """What identifies a method's behaviour across machines: its description, a DCNN's parameter
+    file digest, and the digests of what it reads per evaluation object (`method.input_digests(objects)`
+    where it has one: the oracle's grasp databases)."""
     desc = dict(method.describe())
+    if hasattr(method, "input_digests") and objects:
+        desc["inputs"] = method.input_digests(list(objects))
     ckpt = getattr(method, "checkpoint_dir", None)
     if ckpt is not None:
         params = Path(ckpt) / "params.msgpack"
@@ -523,10 +526,13 @@ def code_version(method=None) -> str:
 
 def evaluation_key(task, method_spec: str, fingerprint: str, code: str | None = None) -> str:
     """What a chunk's records depend on: the task sections the protocol reads, the hand's content hash
-    (manifest, model, meshes: `graspbench.hands.registry.hand_hash`), the method, its fingerprint,
+    (manifest, model, meshes: `graspbench.hands.registry.hand_hash`), every evaluation object's
+    content hash (`object.toml` and mesh file: `graspbench.objects.registry.content_hash`), the
+    method, its fingerprint,
     the values of every quality protocol scored (a preset's change invalidates), and the code that
     computes them (`code_version`). Chunks written under another key are recomputed."""
     from graspbench.hands.registry import hand_hash_of
+    from graspbench.objects.registry import content_hashes
     from graspbench.tasks import canonical_json
 
     c = task.config
@@ -535,7 +541,8 @@ def evaluation_key(task, method_spec: str, fingerprint: str, code: str | None = 
             "planner": c["planner"], "evaluation": {k: v for k, v in (c.get("evaluation") or {}).items()
                                                     if k not in ("bootstrap", "examples", "chunk_size")},
             "execution": c.get("execution") or {}, "method": method_spec, "fingerprint": fingerprint,
-            "format": FORMAT_VERSION, "protocols": protocols, "code": code or code_version()}
+            "format": FORMAT_VERSION, "protocols": protocols, "code": code or code_version(),
+            "objects": content_hashes(c["objects"]["eval"])}
     return hashlib.sha256(canonical_json(part).encode()).hexdigest()[:24]
 
 
@@ -604,7 +611,7 @@ def evaluate(task, method_spec: str = "dcnn", *, workers: int | None = None, met
     cfg = EvaluationConfig.for_task(task)
     slug = method_slug(method_spec)
     method = method or load_method(method_spec, task)
-    fp = method_fingerprint(method)
+    fp = method_fingerprint(method, task.config["objects"]["eval"])
     code = code_version(method)
     key = evaluation_key(task, method_spec, fp, code)
     folder = results_folder(task.name, slug)

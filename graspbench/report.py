@@ -395,7 +395,7 @@ def _protocol_values_md(meta: dict, names: list[str]) -> list[str]:
     if not dicts:
         return [f"Protocol values not recorded in this run (older format); protocol: {meta.get('protocol', '?')}."]
     cols = [n for n in names if n in dicts] + [n for n in dicts if n not in names]
-    fields = list(dict.fromkeys(k for n in cols for k in dicts[n]))
+    fields = sorted({k for n in cols for k in dicts[n]})  # sorted: the same table whichever way meta was read
     rows = [[f] + [f"`{dicts[n].get(f, '–')}`" for n in cols] for f in fields if f != "name"]
     return [_md_table(["field"] + cols, rows)]
 

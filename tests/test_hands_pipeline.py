@@ -270,6 +270,44 @@ def test_an_edited_hand_changes_dataset_and_evaluation_keys(env):
     shutil.rmtree(folder)
 
 
+def test_an_edited_object_changes_the_evaluation_key_and_a_replanned_database_the_oracles(env):
+    """Results are keyed by what they are computed from: the evaluation objects' files (object.toml,
+    mesh) and, for the oracle, the grasp databases it reads."""
+    from graspbench.benchmark import evaluation_key, method_fingerprint
+    from graspbench.grasp_db import db_path
+    from graspbench.methods.baselines import OracleMethod
+    from graspbench.tasks import load_task
+
+    task = load_task("tiny")
+    toml = env["assets"] / "objects" / "box" / "object.toml"
+    text = toml.read_text()
+    before = evaluation_key(task, "oracle", "f")
+    assert evaluation_key(task, "oracle", "f") == before  # a pure function of the files
+    try:
+        toml.write_text(text.replace("size = [0.05, 0.03, 0.06]", "size = [0.05, 0.03, 0.061]"))
+        assert evaluation_key(load_task("tiny"), "oracle", "f") != before
+    finally:
+        toml.write_text(text)
+    assert evaluation_key(load_task("tiny"), "oracle", "f") == before
+
+    oracle = OracleMethod.for_task(task)
+    path = db_path(task.config["hand"], "box")
+    had = path.read_bytes() if path.is_file() else None
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_bytes(b"one database")
+        fp1 = method_fingerprint(oracle, ["box"])
+        path.write_bytes(b"another database")
+        assert method_fingerprint(oracle, ["box"]) != fp1
+        assert oracle.input_digests(["box"])["box"] is not None
+    finally:
+        if had is None:
+            path.unlink()
+        else:
+            path.write_bytes(had)
+    assert OracleMethod.for_task(task).input_digests(["no_such_object"]) == {"no_such_object": None}
+
+
 # ---------------------------------------------------------------------- --hand
 def test_task_with_another_hand_has_its_own_name_paths_and_keys(env):
     from graspbench.benchmark import evaluation_key, results_folder, run_command, work_dir

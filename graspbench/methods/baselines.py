@@ -123,3 +123,16 @@ class OracleMethod(GroundTruthMethod):
 
     def describe(self) -> dict[str, Any]:
         return {**super().describe(), "hand": self.hand, "theta": self.theta, "omega": self.omega}
+
+    def input_digests(self, objects) -> dict[str, str | None]:
+        """`{object: SHA-256 (16 hex) of its grasp-database file}` (None where there is none): what the
+        oracle reads, part of its fingerprint, so a re-planned database invalidates its results."""
+        import hashlib
+
+        from graspbench.grasp_db import db_path
+
+        out: dict[str, str | None] = {}
+        for o in objects:
+            path = db_path(self.hand, o)
+            out[o] = hashlib.sha256(path.read_bytes()).hexdigest()[:16] if path.is_file() else None
+        return out

@@ -6,6 +6,7 @@ Names and Table I aliases (`paper_name`) must be unique across the registry; a d
 from __future__ import annotations
 
 import difflib
+import hashlib
 from pathlib import Path
 
 from graspbench.errors import SpecError
@@ -102,3 +103,27 @@ def resolve_spec(obj: str | Path) -> ObjectSpec:
     if isinstance(obj, str) and "/" not in obj:
         return find_spec(obj)
     return load_spec(p)
+
+
+def content_hash(spec: ObjectSpec) -> str:
+    """SHA-256 (hex, 16 digits) of what an object is built from: its `object.toml` and its mesh file
+    (a procedural object has none). The code that checks, repairs and decomposes the mesh is hashed
+    separately (`graspbench.benchmark.code_version`)."""
+    h = hashlib.sha256(spec.path.read_bytes())
+    mesh = spec.mesh_path
+    if mesh is not None:
+        h.update(mesh.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def content_hashes(names, root: str | Path | None = None) -> dict[str, str]:
+    """`{name: content_hash}` for registered object names (one registry scan). Raises SpecError for
+    a name that is not registered."""
+    specs, _ = scan(root)
+    by_name = {s.name: s for s in specs} | {s.paper_name: s for s in specs if s.paper_name}
+    out = {}
+    for n in names:
+        if n not in by_name:
+            find_spec(n, root)  # raises, naming close matches (or the broken folder's error)
+        out[n] = content_hash(by_name[n])
+    return out
