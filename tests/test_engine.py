@@ -125,6 +125,26 @@ def test_engine_equals_reference_on_the_ball_and_in_free_space():
             _assert_same(close_hand(scene, preshape), naive, f"ball={obj is not None} {preshape}")
 
 
+def test_leap_self_collision_equals_reference():
+    """The LEAP hand (71 mesh collision geoms, 1372 hand-hand geom pairs, grouped by body pair in the
+    kernel) closing in free space: every joint is stopped by hand-hand contact; from the open hand
+    and from random part-closed starts, engine vs the naive loop."""
+    hand = load_hand("leap_hand_right")
+    scene = HandScene(hand, None)
+    eng = ClosingEngine.of(scene)
+    assert len(eng.group_i) > 0 and (eng.group_i[:, 1] - eng.group_i[:, 0] >= 2).all()
+    rng = np.random.default_rng(5)
+    starts = [hand.preshape_vector(None)]
+    starts += [eng.lo_raw + rng.uniform(0, 0.6, size=len(eng.lo_raw)) * (eng.hi_raw - eng.lo_raw) for _ in range(4)]
+    for i, q0 in enumerate(starts):
+        scene.set_base_pose(np.eye(4))
+        naive = close_hand(scene, q0=q0, method="naive")
+        scene.set_base_pose(np.eye(4))
+        _assert_same(close_hand(scene, q0=q0), naive, f"leap free space #{i}")
+        if i == 0:
+            assert set(naive.stop_reason.values()) == {"contact"}, naive.stop_reason
+
+
 def _translation(t):
     T = np.eye(4)
     T[:3, 3] = t

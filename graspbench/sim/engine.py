@@ -261,11 +261,13 @@ class ClosingEngine:
         absstep = np.abs(self.step)
         owner = scene.owner
         rows_i, rows_f, kidx, kch, fns, ranges = [], [], [], [], [], []
+        groups_i, groups_f, granges = [], [], []
         for a in range(len(scene.hand.actors)):
             start = len(rows_i)
             mine = [int(g) for g in scene.actor_geoms[a]]
             others = [int(h) for h in np.flatnonzero((owner >= STATIC) & (owner != a))]
             for want_object in (True, False):
+                rows = []
                 for g in mine:
                     cands = [int(h) for h in scene.object_geoms] if want_object else others
                     for h in cands:
@@ -274,14 +276,38 @@ class ClosingEngine:
                         f1, f2, fn, margin, boxbox = self._pair_row(m, scene, g, h)
                         js = [j for j in range(R.shape[0]) if R[j, g] + R[j, h] > 0]
                         ch = [float((R[j, g] + R[j, h]) * (1 + 1e-9)) for j in js]
-                        rows_i.append([g, h, f1, f2, int(owner[h] == OBJECT), link_index[scene.link_of_geom[g]],
-                                       int(owner[h] >= 0), boxbox])
-                        rows_f.append([float(m.geom_rbound[g] + m.geom_rbound[h]), margin,
-                                       float(sum(c * absstep[j] for j, c in zip(js, ch)))])
-                        kidx.append(js)
-                        kch.append(ch)
-                        fns.append(fn)
+                        rows.append(([g, h, f1, f2, int(owner[h] == OBJECT), link_index[scene.link_of_geom[g]],
+                                      int(owner[h] >= 0), boxbox],
+                                     [float(m.geom_rbound[g] + m.geom_rbound[h]), margin,
+                                      float(sum(c * absstep[j] for j, c in zip(js, ch)))], js, ch, fn))
+                if not want_object:
+                    # hand-hand pairs by body pair (the answer of a check does not depend on the order
+                    # of its pairs); a body pair with several geom pairs is a group with one bound
+                    rows.sort(key=lambda r: (int(m.geom_bodyid[r[0][0]]), int(m.geom_bodyid[r[0][1]])))
+                    gstart = len(groups_i)
+                    k0 = 0
+                    while k0 < len(rows):
+                        bodies = (int(m.geom_bodyid[rows[k0][0][0]]), int(m.geom_bodyid[rows[k0][0][1]]))
+                        k1 = k0
+                        while k1 < len(rows) and (int(m.geom_bodyid[rows[k1][0][0]]),
+                                                  int(m.geom_bodyid[rows[k1][0][1]])) == bodies:
+                            k1 += 1
+                        if k1 - k0 >= 2:
+                            sides = [self._body_sphere(m, bodies[s], [r[0][s] for r in rows[k0:k1]]) for s in (0, 1)]
+                            groups_i.append([len(rows_i) + k0, len(rows_i) + k1, bodies[0], bodies[1]])
+                            groups_f.append([*sides[0], *sides[1], max(r[1][2] for r in rows[k0:k1])])
+                        k0 = k1
+                    granges.append((gstart, len(groups_i)))
+                for ri, rf, js, ch, fn in rows:
+                    rows_i.append(ri)
+                    rows_f.append(rf)
+                    kidx.append(js)
+                    kch.append(ch)
+                    fns.append(fn)
             ranges.append((start, len(rows_i)))
+        self.actor_groups = np.array(granges, dtype=np.int64).reshape(-1, 2)
+        self.group_i = np.array(groups_i, dtype=np.int64).reshape(-1, 4)
+        self.group_f = np.array(groups_f, dtype=np.float64).reshape(-1, 9)
         K = max([len(k) for k in kidx], default=1) or 1
         self.actor_pairs = np.array(ranges, dtype=np.int64).reshape(-1, 2)
         self.pair_i = np.array(rows_i, dtype=np.int64).reshape(-1, 8)
@@ -292,6 +318,23 @@ class ClosingEngine:
             self.pair_kidx[p, :len(js)] = js
             self.pair_kch[p, :len(ch)] = ch
         self.pair_fn = np.array(fns, dtype=np.intp)
+
+    def _body_sphere(self, m, b: int, geoms) -> list[float]:
+        """A sphere (centre in body `b`'s frame, m, and radius) that contains the given geoms of `b`:
+        around their hull points (`geom_vert`, a superset of each geom) placed in the body frame."""
+        pts = []
+        for g in sorted(set(int(g) for g in geoms)):
+            v = self.geom_vert[self.geom_vert_ptr[g]:self.geom_vert_ptr[g + 1]]
+            if len(v) == 0:  # no points: the geom's bounding sphere, by its box's corners
+                r = float(m.geom_rbound[g])
+                v = r * np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=np.float64)
+            rot = np.zeros(9)
+            mujoco.mju_quat2Mat(rot, m.geom_quat[g])
+            pts.append(np.asarray(m.geom_pos[g]) + v @ rot.reshape(3, 3).T)
+        pts = np.concatenate(pts)
+        c = 0.5 * (pts.min(axis=0) + pts.max(axis=0))
+        r = float(np.sqrt(((pts - c) ** 2).sum(axis=1)).max())
+        return [float(c[0]), float(c[1]), float(c[2]), r * (1 + 1e-9) + 1e-12]
 
     def _build_initial_pairs(self, m, scene: HandScene, hand_link_index: dict[str, int]) -> None:
         """Every hand geom (fingers and static links) against every object geom, as `mj_collision`
@@ -343,7 +386,7 @@ class ClosingEngine:
                     self.jnt_type, self.jnt_axis, self.jnt_pos, self.jnt_qadr, self.qpos0, self.body_geom,
                     self.geom_pos, self.geom_quat, self.joint_fk_ptr, self.joint_fk, self.geom_vert_ptr, self.geom_vert,
                     self.actor_pairs, self.pair_i, self.pair_f, self.pair_kidx, self.pair_kch, self.pair_fn,
-                    self.init_i, self.init_f, self.init_fn, self.link_geom_ptr, self.link_geom, self.object_geoms,
+                    self.actor_groups, self.group_i, self.group_f, self.init_i, self.init_f, self.init_fn, self.link_geom_ptr, self.link_geom, self.object_geoms,
                     bool(check_initial), int(max_rounds), float(contact_distance), self.con, self.con.ctypes.data,
                     self.fromto, self.fromto.ctypes.data,
                     scene.fol_i, scene.fol_f, scene.fol_ptr, self.geom_size, self.box_scratch,

@@ -6,7 +6,10 @@ whose last step hit. Only *how* a check is answered differs. A check of actor `a
 geom pair that `mj_collision` would test, with one geom of `a`, penetrate?" (and which of `a`'s
 links penetrate the object). Per pair, cheapest first:
 
-1. the pair's answer at the very same joint values (a reverted step is retried each iteration);
+1. the pair's answer at the very same joint values: the last exact one (a reverted step is retried
+   each iteration), or one of the pair's last `k + 1` distinct answers in this closing (`k`: its joints;
+   while a joint is blocked its actor's other steps revisit the same few configurations every
+   iteration; on the LEAP hand this answers ~60 % of the distance and ~87 % of the collider queries);
 2. a lower bound on its distance: the last exact distance less `Σ_k |Δq_k|·charge_k` (`charge` =
    how fast a unit of joint `k` can shrink the pair's distance, from `HandScene._joint_geom_radius`);
    above `CLEAR` the pair certainly does not penetrate;
@@ -22,8 +25,12 @@ the reference's own function), and the distance charges include them (each weigh
 coupling's gain bound). A box-box pair's collider answer goes through MuJoCo's box-box post-filter
 (`_collider_penetrates`), and such a pair is never declared penetrating from a distance alone.
 
-Whole checks are skipped while every pair of the actor is certainly clear for the coming
-iterations (each joint steps at most once per iteration). Contacts are computed at the final joints
+Hand-hand pairs are grouped by body pair: a sphere around each body's geoms of the group (around
+their hull points) bounds every pair's distance from below, and while the spheres are apart (with the
+same window arithmetic as a pair, at the group's largest rate) none of the group's pairs is looked at
+(the LEAP hand has 1372 hand-hand geom pairs in 94 groups, ~15 mesh pairs each; a check's answer does
+not depend on the order of its pairs). Whole checks are skipped while every pair of the actor is
+certainly clear for the coming iterations (each joint steps at most once per iteration). Contacts are computed at the final joints
 after `mj_kinematics`, with the reference's `mj_geomDistance` calls; a touching pair (distance
 ≤ 1e-6, whose normal the reference takes from MuJoCo's contact frame) is flagged for the Python
 reference to compute.
@@ -225,6 +232,40 @@ def _support_neg(h, sep, p, geom_vert_ptr, geom_vert, gxpos, gxmat):
 
 
 @njit(cache=True)
+def _group_gap(bg, bh, group_f, G, xpos, xmat):
+    """A lower bound (m) on the distance between any geom of group `G` on body `bg` and any on `bh`:
+    the gap between the two spheres of `group_f[G]` (centres in the bodies' frames) at the bodies'
+    current poses."""
+    c0, c1, c2 = group_f[G, 0], group_f[G, 1], group_f[G, 2]
+    e0, e1, e2 = group_f[G, 4], group_f[G, 5], group_f[G, 6]
+    dx = (xpos[bg, 0] + xmat[bg, 0] * c0 + xmat[bg, 1] * c1 + xmat[bg, 2] * c2) - (
+        xpos[bh, 0] + xmat[bh, 0] * e0 + xmat[bh, 1] * e1 + xmat[bh, 2] * e2)
+    dy = (xpos[bg, 1] + xmat[bg, 3] * c0 + xmat[bg, 4] * c1 + xmat[bg, 5] * c2) - (
+        xpos[bh, 1] + xmat[bh, 3] * e0 + xmat[bh, 4] * e1 + xmat[bh, 5] * e2)
+    dz = (xpos[bg, 2] + xmat[bg, 6] * c0 + xmat[bg, 7] * c1 + xmat[bg, 8] * c2) - (
+        xpos[bh, 2] + xmat[bh, 6] * e0 + xmat[bh, 7] * e1 + xmat[bh, 8] * e2)
+    return math.sqrt(dx * dx + dy * dy + dz * dz) - group_f[G, 3] - group_f[G, 7] - 1e-12
+
+
+@njit(cache=True)
+def _cache_find(p, q, pair_kidx, cache_q, used):
+    """The entry of pair `p`'s answer cache taken at exactly the current values of the pair's joints
+    (`q[pair_kidx[p]]`), or -1."""
+    for c in range(used):
+        hit = True
+        for t in range(pair_kidx.shape[1]):
+            k = pair_kidx[p, t]
+            if k < 0:
+                break
+            if q[k] != cache_q[p, c, t]:
+                hit = False
+                break
+        if hit:
+            return c
+    return -1
+
+
+@njit(cache=True)
 def _collider_penetrates(fn, M, D, con, con_addr, g1, g2, margin, boxbox, outside_fn, geom_size, box_scratch,
                          box_addr, gxpos_addr, gxmat_addr, good):
     """Whether the pair's narrow-phase collider (`mjCOLLISIONFUNC`, geoms `g1`, `g2` in collider order)
@@ -267,7 +308,7 @@ def close_batch(fn, M, D, qpos, xpos, xquat, xmat, gxpos, gxmat, geom_rbound, ge
                 fk_body, body_parent, body_pos, body_quat, body_jnt, jnt_type, jnt_axis, jnt_pos, jnt_qadr, qpos0,
                 body_geom, geom_pos, geom_quat, joint_fk_ptr, joint_fk, geom_vert_ptr, geom_vert,
                 actor_pairs, pair_i, pair_f, pair_kidx, pair_kch, pair_fn,
-                init_i, init_f, init_fn,
+                actor_groups, group_i, group_f, init_i, init_f, init_fn,
                 link_geom_ptr, link_geom, object_geoms,
                 check_initial, max_rounds, contact_distance, con, con_addr, fromto, fromto_addr,
                 fol_i, fol_f, fol_ptr, geom_size, box_scratch, box_addr, gxpos_addr, gxmat_addr, con_good,
@@ -283,7 +324,11 @@ def close_batch(fn, M, D, qpos, xpos, xquat, xmat, gxpos, gxmat, geom_rbound, ge
     Pairs (see `graspbench.sim.engine`): actor_pairs (n_actors, 2) range into pair_i (P, 8) int64
     [g, h, collider g1, collider g2, object pair, link, h moves, box-box], pair_f (P, 3) [rbound sum, margin, rate],
     pair_kidx/pair_kch (P, K) joints moving the pair and their distance charge (m per unit; -1 pads),
-    pair_fn (P,) collider addresses. init_*: the same for the initial-collision test (hand × object,
+    pair_fn (P,) collider addresses. Groups of an actor's hand-hand pairs (actor_groups (n_actors, 2) range
+    into group_i (G, 4) [first pair, end pair, body of g, body of h], group_f (G, 9) [centre (body frame)
+    and radius of a sphere around the group's geoms of g's body, the same for h's body, the largest
+    rate of its pairs]): while the spheres are apart, every pair of the group is certainly clear.
+    init_*: the same for the initial-collision test (hand × object,
     [g, h, g1, g2, link, box-box]). con: (50, 10) float64 pre-contact buffer at address con_addr; fromto: (6,)
     float64 at fromto_addr. Couplings (`graspbench.sim.scene.HandScene._index_couplings`): fol_i (F, 2),
     fol_f (F, 9), fol_ptr (n_joints + 1,): a step of joint j rewrites followers fol_ptr[j]..fol_ptr[j+1]-1.
@@ -313,8 +358,19 @@ def close_batch(fn, M, D, qpos, xpos, xquat, xmat, gxpos, gxmat, geom_rbound, ge
     ref_pose = np.empty((P, 24))  # both geoms' poses (xpos, xmat) at `ref`
     sep = np.empty((P, 4))  # unit n (g towards h) and min over h of n.y: h lies in {y: n.y >= sep[3]}
     #                         (sep[3]: -inf none, +inf not computed yet)
+    # per pair, the exact answers (distance bound, penetration, witness direction) at its last C distinct
+    # joint values (ring buffer, reset per closing): a pair moved by k joints sees at most k + 1 of them
+    # per iteration while its joints are blocked
+    C = K + 1
+    cache_q = np.empty((P, C, K))
+    cache_lb = np.empty((P, C))
+    cache_pen = np.zeros((P, C), dtype=np.bool_)
+    cache_dir = np.empty((P, C, 4))  # unit direction, and 1.0 where one is stored
+    cache_n = np.zeros(P, dtype=np.int64)
+    cache_next = np.zeros(P, dtype=np.int64)
     free_until = np.empty(nA, dtype=np.int64)
     pair_until = np.empty(P, dtype=np.int64)  # a pair is certainly clear at checks up to this iteration
+    grp_until = np.empty(group_i.shape[0], dtype=np.int64)  # the same for a group of pairs
     done = np.zeros(nA, dtype=np.bool_)
     nL = touch.shape[1]
     hit_link = np.zeros(nL, dtype=np.bool_)
@@ -353,8 +409,11 @@ def close_batch(fn, M, D, qpos, xpos, xquat, xmat, gxpos, gxmat, geom_rbound, ge
                 stats[n, 2] = queries
                 continue
         state[:] = 0
+        cache_n[:] = 0
+        cache_next[:] = 0
         free_until[:] = _NEVER
         pair_until[:] = _NEVER
+        grp_until[:] = _NEVER
         tick = 0
         rounds = 0
         total = 0
@@ -389,9 +448,39 @@ def close_batch(fn, M, D, qpos, xpos, xquat, xmat, gxpos, gxmat, geom_rbound, ge
                             stats[n, 7] += 1
                             # ---- the check of actor a at the tentative joints
                             window = _FOREVER
-                            for p in range(actor_pairs[a, 0], actor_pairs[a, 1]):
+                            G = actor_groups[a, 0]  # the next group of hand-hand pairs
+                            p = actor_pairs[a, 0] - 1
+                            while True:
+                                p += 1  # (here, so that `continue` moves on to the next pair)
+                                if p >= actor_pairs[a, 1]:
+                                    break
                                 if hit and pair_i[p, 4] == 0:
                                     break  # object pairs come first: the answer is known
+                                if G < actor_groups[a, 1] and p == group_i[G, 0]:
+                                    # ---- a group of pairs (two bodies): apart spheres around their
+                                    # geoms bound the distance of each of its pairs from below
+                                    G += 1
+                                    if grp_until[G - 1] >= tick:
+                                        if grp_until[G - 1] - tick < window:
+                                            window = grp_until[G - 1] - tick
+                                        p = group_i[G - 1, 1] - 1  # past the group
+                                        continue
+                                    if not exact:
+                                        _fk(fk_body, fk_dirty, body_parent, body_pos, body_quat, body_jnt,
+                                            jnt_type, jnt_axis, jnt_pos, jnt_qadr, qpos0, body_geom, geom_pos,
+                                            geom_quat, qpos, xpos, xquat, xmat, gxpos, gxmat, R)
+                                    glb = _group_gap(group_i[G - 1, 2], group_i[G - 1, 3], group_f, G - 1, xpos, xmat)
+                                    if glb > CLEAR:
+                                        free = _FOREVER
+                                        if group_f[G - 1, 8] > 0:
+                                            x = (glb - CLEAR) / group_f[G - 1, 8]
+                                            free = int(math.floor(x)) - 2 if x < 1e9 else _FOREVER
+                                        if free >= 1:
+                                            grp_until[G - 1] = tick + free
+                                        if free < window:
+                                            window = free
+                                        p = group_i[G - 1, 1] - 1  # past the group
+                                        continue
                                 if pair_until[p] >= tick:  # certainly clear until then (see below)
                                     if pair_until[p] - tick < window:
                                         window = pair_until[p] - tick
@@ -451,31 +540,59 @@ def close_batch(fn, M, D, qpos, xpos, xquat, xmat, gxpos, gxmat, geom_rbound, ge
                                             if lb <= CLEAR:
                                                 lb = _obb_gap(g, h, gxpos, gxmat, geom_aabb)
                                             if lb <= CLEAR:
-                                                queries += 1
-                                                stats[n, 3] += 1
-                                                lb = call_geom_distance(dist_fn, M, D, g, h, DIST_CAP, fromto_addr)
-                                                ex = fromto[3] - fromto[0]
-                                                ey = fromto[4] - fromto[1]
-                                                ez = fromto[5] - fromto[2]
-                                                nr = math.sqrt(ex * ex + ey * ey + ez * ez)
-                                                if lb > CLEAR and lb < DIST_CAP and nr > 1e-9:
-                                                    # the witness direction (any direction gives a valid bound)
-                                                    sep[p, 0], sep[p, 1], sep[p, 2] = ex / nr, ey / nr, ez / nr
-                                                if lb < -CLEAR and not pair_i[p, 7]:
-                                                    pen = True
-                                                elif lb <= CLEAR:
-                                                    # within rounding of contact: the reference's collider
-                                                    if not exact:
-                                                        call_model_data(kin, M, D)
-                                                        exact = True
-                                                        fk_dirty[:] = False
+                                                # this pair's answer at these very joints, if it was
+                                                # computed earlier in this closing (blocked joints retry
+                                                # the same few configurations every iteration)
+                                                c = _cache_find(p, q, pair_kidx, cache_q, cache_n[p])
+                                                if c >= 0:
+                                                    lb = cache_lb[p, c]
+                                                    pen = cache_pen[p, c]
+                                                    if cache_dir[p, c, 3] > 0.0:
+                                                        sep[p, 0], sep[p, 1], sep[p, 2] = (
+                                                            cache_dir[p, c, 0], cache_dir[p, c, 1], cache_dir[p, c, 2])
+                                                else:
+                                                    wit = False
                                                     queries += 1
-                                                    stats[n, 4] += 1
-                                                    pen = _collider_penetrates(
-                                                        pair_fn[p], M, D, con, con_addr, pair_i[p, 2], pair_i[p, 3],
-                                                        pair_f[p, 1], pair_i[p, 7], outside_fn, geom_size,
-                                                        box_scratch, box_addr, gxpos_addr, gxmat_addr, con_good)
-                                                    lb = 0.0
+                                                    stats[n, 3] += 1
+                                                    lb = call_geom_distance(dist_fn, M, D, g, h, DIST_CAP, fromto_addr)
+                                                    ex = fromto[3] - fromto[0]
+                                                    ey = fromto[4] - fromto[1]
+                                                    ez = fromto[5] - fromto[2]
+                                                    nr = math.sqrt(ex * ex + ey * ey + ez * ez)
+                                                    if lb > CLEAR and lb < DIST_CAP and nr > 1e-9:
+                                                        # the witness direction (any direction gives a valid bound)
+                                                        sep[p, 0], sep[p, 1], sep[p, 2] = ex / nr, ey / nr, ez / nr
+                                                        wit = True
+                                                    if lb < -CLEAR and not pair_i[p, 7]:
+                                                        pen = True
+                                                    elif lb <= CLEAR:
+                                                        # within rounding of contact: the reference's collider
+                                                        if not exact:
+                                                            call_model_data(kin, M, D)
+                                                            exact = True
+                                                            fk_dirty[:] = False
+                                                        queries += 1
+                                                        stats[n, 4] += 1
+                                                        pen = _collider_penetrates(
+                                                            pair_fn[p], M, D, con, con_addr, pair_i[p, 2], pair_i[p, 3],
+                                                            pair_f[p, 1], pair_i[p, 7], outside_fn, geom_size,
+                                                            box_scratch, box_addr, gxpos_addr, gxmat_addr, con_good)
+                                                        lb = 0.0
+                                                    c = cache_next[p]
+                                                    cache_next[p] = c + 1 if c + 1 < cache_q.shape[1] else 0
+                                                    if cache_n[p] <= c:
+                                                        cache_n[p] = c + 1
+                                                    for t in range(K):
+                                                        k = pair_kidx[p, t]
+                                                        if k < 0:
+                                                            break
+                                                        cache_q[p, c, t] = q[k]
+                                                    cache_lb[p, c] = lb
+                                                    cache_pen[p, c] = pen
+                                                    cache_dir[p, c, 3] = 1.0 if wit else 0.0
+                                                    if wit:
+                                                        cache_dir[p, c, 0], cache_dir[p, c, 1], cache_dir[p, c, 2] = (
+                                                            sep[p, 0], sep[p, 1], sep[p, 2])
                                             if pen:
                                                 lb = -1.0
                                             if (not pen and sep[p, 3] == 0.0 and not pair_i[p, 6]
