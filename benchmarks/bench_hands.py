@@ -13,7 +13,9 @@ Per hand (`assets/hands/*`, the ones that load), in one run on one core:
   loop (one closing at a time, `method="naive"`, the baseline). The two must give identical records;
   the ratio naive/engine is the engine's speed-up for that hand. Compared: final joints, contact links
   and points, force-closure decisions and robustness counts exactly; normals within NORMAL_TOL and
-  qualities within QUALITY_RTOL (the engine normalises the same vectors in another order).
+  qualities within QUALITY_RTOL (relative) + QUALITY_ATOL (absolute: a flat two-pad wrench space has
+  simox qualities ~1e-10, at qhull's round-off) — the engine normalises the same vectors in another
+  order.
 - **AVPP time per image**: the same grasp placed in an evaluation view of the object (the task's
   camera and view sampling, `ObjectEvaluator.view`) and backed out of the depth points by AVPP, with
   the compiled interval kernel (`run`'s path) and the numpy reference; steps, freed and links must
@@ -70,13 +72,14 @@ def acceptance(hand: str, names: list[str]) -> dict:
 
 
 NORMAL_TOL = 1e-12  # contact normals: the engine normalises the same vector in another order (last bits)
-QUALITY_RTOL = 1e-9  # qualities computed from those normals
+QUALITY_RTOL = 1e-9  # qualities computed from those normals ...
+QUALITY_ATOL = 1e-9  # ... and below the protocols' fc_tol (1e-9) a quality is qhull's round-off
 
 
 def differences(nom_e, nom_n, rob_e, rob_n) -> list[str]:
     """How the engine's evaluation of one grasp differs from the naive loop's, in words (empty: the
     same). Exact: final joints, contact links and points, every protocol's force-closure decision and
-    every robustness count; within NORMAL_TOL / QUALITY_RTOL: normals and qualities."""
+    every robustness count; within NORMAL_TOL / QUALITY_RTOL + QUALITY_ATOL: normals and qualities."""
     out = []
     if not np.array_equal(nom_e.closing.q, nom_n.closing.q):
         out.append(f"joints differ by {float(np.abs(nom_e.closing.q - nom_n.closing.q).max()):.3g}")
@@ -92,7 +95,7 @@ def differences(nom_e, nom_n, rob_e, rob_n) -> list[str]:
         t = nom_n.scores[p]
         if s["force_closure"] != t["force_closure"]:
             out.append(f"{p}: nominal force-closure decision differs")
-        if not np.isclose(s["quality"], t["quality"], rtol=QUALITY_RTOL, atol=0.0):
+        if not np.isclose(s["quality"], t["quality"], rtol=QUALITY_RTOL, atol=QUALITY_ATOL):
             out.append(f"{p}: quality {s['quality']!r} vs {t['quality']!r}")
     for p in rob_e:
         if rob_e[p].to_dict() != rob_n[p].to_dict():

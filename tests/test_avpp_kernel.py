@@ -88,3 +88,53 @@ def test_the_kernel_handles_planes_parallel_to_the_approach_and_empty_input():
         assert [len(x) for x in poly.collision_intervals(np.zeros((0, 3)), np.zeros(0), method)] == [0, 0, 0]
     with pytest.raises(ValueError, match="method"):
         poly.collision_intervals(P, np.zeros(3), "fast")
+
+
+# ---------------------------------------------------------------------- the centroid baseline per hand
+@pytest.mark.parametrize("approach", [(0, 0, 1), (0, 0, -1), (0, -1, 0), (1, 0, 0), (0.3, -0.5, 0.8)])
+def test_approach_alignment_maps_the_axis_onto_z(approach):
+    from graspbench.methods.baselines import approach_alignment
+
+    Q = approach_alignment(approach)
+    a = np.asarray(approach, float) / np.linalg.norm(approach)
+    np.testing.assert_allclose(Q @ a, [0, 0, 1], atol=1e-12)
+    np.testing.assert_allclose(Q.T @ Q, np.eye(3), atol=1e-12)
+    assert np.linalg.det(Q) == pytest.approx(1.0)
+
+
+@pytest.mark.parametrize("hand_name", HANDS)
+def test_the_centroid_baseline_approaches_along_the_hands_own_axis_and_avpp_frees_it(hand_name):
+    """Every shipped hand, a 60×80×100 mm box face-on at 0.42 m: the centroid grasp puts the hand's
+    approach axis (LEAP −z, Shadow −y, the others +z) on the viewing ray, and after AVPP the open hand
+    is clear of the box in MuJoCo (its hull is the box itself, and nothing of it hides behind the
+    visible face's silhouette). Before the fix the LEAP and Shadow hands were turned so that AVPP pushed
+    them into the object (LEAP centroid: 1.2% valid)."""
+    import trimesh
+
+    from graspbench.execution import HandPolytopes
+    from graspbench.methods.baselines import CentroidMethod
+    from graspbench.sim.scene import HandScene, primitive_object
+    from graspbench.transforms import invert
+
+    select_backend()
+    half = np.array([0.03, 0.04, 0.05])
+    cam = PinholeCamera(200, 200, np.radians(55.0))
+    box = trimesh.creation.box(extents=2 * half)
+    r = DepthRenderer.for_mesh(box.vertices, box.faces, cam)
+    T_cam_obj = make_pose(np.eye(3), [0.0, 0.0, 0.42])
+    depth = r.render(T_cam_obj)
+    r.close()
+    hand = load_hand(hand_name)
+    T = CentroidMethod(hand.approach_axis).predict(depth, cam)
+    a_cam = T[:3, :3] @ (np.asarray(hand.approach_axis, float) / np.linalg.norm(hand.approach_axis))
+    ray = T[:3, 3] / np.linalg.norm(T[:3, 3])
+    np.testing.assert_allclose(a_cam, ray, atol=1e-9)
+    poly = HandPolytopes.from_hand(hand)
+    P, rad = depth_points(depth, cam)
+    res = avpp(T, P, rad, poly, step=STEP, max_distance=MAX_DISTANCE)
+    assert res.freed
+    scene = HandScene(hand, primitive_object("box", half))
+    scene.set_joints(hand.preshape_vector(None))
+    scene.set_gcp_pose(invert(T_cam_obj) @ res.T_cam_gcp)
+    scene.forward()
+    assert scene.hand_object_collisions() == [], f"{hand_name}: the AVPP'd centroid grasp collides"

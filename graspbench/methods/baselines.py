@@ -1,7 +1,9 @@
 """Baseline methods for the leaderboard: what a learned method has to beat, and an upper bound.
 
 * `CentroidMethod` — approach the centroid of the object's visible surface along the viewing ray,
-  finger row as close to the image's "down" as the approach allows (fixed roll, like Φ).
+  with the hand's own approach axis (`hand.toml` `approach_axis`, GCP frame: +z for ARMAR-III and the
+  grippers, −z for LEAP, −y for the Shadow Hand) put on the ray; fixed roll (for a +z approach the GCP
+  y is as close to the image's "down" as the approach allows, like Φ).
 * `RandomMethod` — a uniformly random orientation at that same centroid.
 * `OracleMethod` — the planner's grasp that the dataset generator would have selected for this very
   view (the lowest penalty relative to Φ, paper III-C), using the object's true pose and grasp
@@ -41,15 +43,48 @@ def viewing_ray_frame(p, up_hint=(0.0, 1.0, 0.0)) -> np.ndarray:
     return np.stack([np.cross(y, z), y, z], axis=1)
 
 
+def approach_alignment(approach) -> np.ndarray:
+    """Rotation `(3, 3)` Q with `Q @ a = e_z` for the unit approach axis `a` (GCP frame): the smallest
+    such rotation, or for `a = −e_z` a half turn about x. `R = viewing_ray_frame(p) @ Q` then puts the
+    hand's approach axis on the viewing ray (`R @ a` = the ray)."""
+    a = np.asarray(approach, dtype=np.float64)
+    a = a / np.linalg.norm(a)
+    z = np.array([0.0, 0.0, 1.0])
+    c = float(a @ z)
+    if c > 1.0 - 1e-12:
+        return np.eye(3)
+    if c < -1.0 + 1e-12:
+        return np.diag([1.0, -1.0, -1.0])
+    k = np.cross(a, z)
+    k /= np.linalg.norm(k)
+    K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+    angle = np.arccos(np.clip(c, -1.0, 1.0))
+    return np.eye(3) + np.sin(angle) * K + (1.0 - np.cos(angle)) * (K @ K)
+
+
 class CentroidMethod(GraspMethod):
-    """GCP at the visible surface centroid, approach along the viewing ray, fixed roll."""
+    """GCP at the visible surface centroid, the hand's approach axis `approach` `(3,)` (GCP frame,
+    the hand's `approach_axis`) along the viewing ray, fixed roll."""
 
     name = "centroid"
     z_compensation = False
 
+    def __init__(self, approach=(0.0, 0.0, 1.0)):
+        self.approach = tuple(float(x) for x in np.asarray(approach, dtype=np.float64) / np.linalg.norm(approach))
+        self._Q = approach_alignment(self.approach)
+
+    @classmethod
+    def for_task(cls, task) -> CentroidMethod:
+        from graspbench.hands import load_hand
+
+        return cls(load_hand(task.config["hand"]).approach_axis)
+
     def predict(self, depth: np.ndarray, camera: Any = None) -> np.ndarray:
         p = surface_centroid(depth, camera)
-        return make_pose(viewing_ray_frame(p), p)
+        return make_pose(viewing_ray_frame(p) @ self._Q, p)
+
+    def describe(self) -> dict[str, Any]:
+        return {**super().describe(), "approach": list(self.approach)}
 
 
 class RandomMethod(GraspMethod):

@@ -125,7 +125,7 @@ def load_method(spec: str, task) -> GraspMethod:
     if spec == "oracle":
         return baselines.OracleMethod.for_task(task)
     if spec == "centroid":
-        return baselines.CentroidMethod()
+        return baselines.CentroidMethod.for_task(task)
     if spec == "random":
         seed = int((task.config.get("evaluation", {}) or {}).get("seed", 0))
         return baselines.RandomMethod(seed=seed)
