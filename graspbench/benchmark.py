@@ -831,8 +831,11 @@ def _examples(folder: Path, records: list[dict], task, cfg: EvaluationConfig) ->
         return cache[rec["object"]].render(np.asarray(rec["T_cam_obj"]))
 
     try:
+        from graspbench.hands import load_hand
+
         return example_grasps.draw_examples(
             records, folder / "examples.png", camera=task.camera(), depth_of=depth_of, per_object=cfg.examples,
+            hand_axis=load_hand(task.config["hand"]).approach_axis,  # the arrow is the hand's approach
             scene_image_of=example_grasps.scene_image_from_record(task.config["hand"]))
     finally:
         for r in cache.values():
