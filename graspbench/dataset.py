@@ -66,7 +66,7 @@ import numpy as np
 from graspbench import paths
 from graspbench.errors import GraspbenchError
 from graspbench.io import arrays_digest, atomic_write_bytes, atomic_write_json
-from graspbench.transforms import make_pose, matrix_to_rpy, rpy_to_matrix
+from graspbench.transforms import approach_alignment, make_pose, matrix_to_rpy, rpy_to_matrix
 from graspbench.views import (REDRAW_REASONS, ObjectGeometry, add_depth_sums, border_touched,  # noqa: F401
                               depth_sums, depth_summary, draw_view, lateral_interval, object_depth_mean,
                               random_rotation, sample_object_pose)
@@ -106,7 +106,10 @@ def shard_name(obj: str, index: int) -> str:
 class SampleConfig:
     """The `[dataset]` section of a task (see graspbench.tasks). Lengths m, angles rad.
 
-    phi: `(4, 4) float64` Φ, GCP pose in the camera frame. noise: `graspbench.render.DepthNoise`."""
+    phi: `(4, 4) float64` Φ, GCP pose in the camera frame, for the hand's approach axis (the task's
+    `[dataset.phi]` is written for a GCP whose +z is the approach, as ARMAR-III's; `from_section` with
+    another hand's `approach_axis` turns it so that that axis points where Φ's z does).
+    noise: `graspbench.render.DepthNoise`."""
 
     seed: int = 0
     samples_per_object: int = 5000
@@ -124,11 +127,14 @@ class SampleConfig:
     noise: Any = None
 
     @classmethod
-    def from_section(cls, ds: dict[str, Any]) -> SampleConfig:
+    def from_section(cls, ds: dict[str, Any], approach_axis=(0.0, 0.0, 1.0)) -> SampleConfig:
+        """The section as a config; `approach_axis` `(3,)`: the hand's (GCP frame), which Φ's z stands for."""
         from graspbench.render import DepthNoise
 
         d = {k: v for k, v in ds.items() if k not in ("phi", "noise")}
-        return cls(**d, phi=phi_pose(ds["phi"]["xyz"], ds["phi"]["rpy"]), noise=DepthNoise(**ds["noise"]))
+        phi = phi_pose(ds["phi"]["xyz"], ds["phi"]["rpy"])
+        phi[:3, :3] = phi[:3, :3] @ approach_alignment(approach_axis)
+        return cls(**d, phi=phi, noise=DepthNoise(**ds["noise"]))
 
 
 def phi_pose(xyz=None, rpy=None) -> np.ndarray:
@@ -368,7 +374,8 @@ def _sampler(job: dict[str, Any]) -> ObjectSampler:
         raise DatasetError(f"{job['db_path']}: the grasp database changed while the dataset was being built")
     c = job["camera"]
     camera = PinholeCamera(c["width"], c["height"], math.radians(c["fovy_deg"]), c["near"], c["far"])
-    s = ObjectSampler(geom, db.poses[: job["grasps"]], camera, SampleConfig.from_section(job["dataset"]))
+    s = ObjectSampler(geom, db.poses[: job["grasps"]], camera,
+                      SampleConfig.from_section(job["dataset"], job.get("approach_axis", (0.0, 0.0, 1.0))))
     while len(cache) >= _SAMPLER_CACHE:
         old = cache.pop(next(iter(cache)))
         old.close()
@@ -736,11 +743,14 @@ def _build_locked(task, folder: Path, workers: int, progress, plan_missing: bool
     jobs = []
     cfg = task.config
     config_sha = task.stage_hash("dataset")
+    from graspbench.hands import load_hand
+
+    approach_axis = load_hand(cfg["hand"]).approach_axis  # Φ is turned to this hand's approach (SampleConfig)
     for o, i, start, stop in todo:
         jobs.append({"object": o, "shard_index": i, "start": start, "stop": stop, "config_sha": config_sha,
                      "dataset": cfg["dataset"], "camera": cfg["camera"], "db_path": _data_relative(dbs[o]["path"]),
                      "db_sha256": dbs[o]["sha256"], "grasps": dbs[o]["grasps"], "mesh_sha256": geoms[o].mesh_sha256,
-                     "path": shard_name(o, i)})
+                     "approach_axis": list(approach_axis), "path": shard_name(o, i)})
 
     def finished(entry: dict[str, Any]) -> None:
         entry = write_shard(folder, entry)

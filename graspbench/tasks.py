@@ -346,9 +346,15 @@ class Task:
             else:
                 out[key] = self.config[key]
         if "hand" in out:
-            from graspbench.hands.registry import hand_hash_of
+            from graspbench.hands.registry import hand_hash_of, require_hand
 
             out["hand_hash"] = hand_hash_of(self.config["hand"])
+            if stage == "dataset":
+                # labels select the grasp nearest Φ turned to the hand's approach axis (SampleConfig):
+                # for a hand whose approach is not GCP +z that rule is part of what the labels depend on
+                a = [float(x) for x in require_hand(self.config["hand"]).approach_axis]
+                if a != [0.0, 0.0, 1.0]:
+                    out["phi_for_approach"] = a
         return out
 
     def stage_hash(self, stage: str) -> str:

@@ -78,3 +78,22 @@ def look_at_z(z_axis, up_hint=(0.0, 0.0, 1.0)) -> np.ndarray:
     x /= np.linalg.norm(x)
     y = np.cross(z, x)
     return np.column_stack([x, y, z])
+
+
+def approach_alignment(approach) -> np.ndarray:
+    """Rotation `(3, 3)` Q with `Q @ a = e_z` for the unit approach axis `a` (GCP frame): the smallest
+    such rotation, or for `a = −e_z` a half turn about x. `R = viewing_ray_frame(p) @ Q` then puts the
+    hand's approach axis on the viewing ray (`R @ a` = the ray)."""
+    a = np.asarray(approach, dtype=np.float64)
+    a = a / np.linalg.norm(a)
+    z = np.array([0.0, 0.0, 1.0])
+    c = float(a @ z)
+    if c > 1.0 - 1e-12:
+        return np.eye(3)
+    if c < -1.0 + 1e-12:
+        return np.diag([1.0, -1.0, -1.0])
+    k = np.cross(a, z)
+    k /= np.linalg.norm(k)
+    K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+    angle = np.arccos(np.clip(c, -1.0, 1.0))
+    return np.eye(3) + np.sin(angle) * K + (1.0 - np.cos(angle)) * (K @ K)

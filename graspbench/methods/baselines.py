@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from graspbench.methods.base import GraspMethod, GroundTruthMethod
-from graspbench.transforms import make_pose
+from graspbench.transforms import approach_alignment, make_pose  # noqa: F401 - approach_alignment re-exported
 
 
 def surface_centroid(depth, camera) -> np.ndarray:
@@ -41,25 +41,6 @@ def viewing_ray_frame(p, up_hint=(0.0, 1.0, 0.0)) -> np.ndarray:
         y = np.array([1.0, 0.0, 0.0]) - z * z[0]
     y /= np.linalg.norm(y)
     return np.stack([np.cross(y, z), y, z], axis=1)
-
-
-def approach_alignment(approach) -> np.ndarray:
-    """Rotation `(3, 3)` Q with `Q @ a = e_z` for the unit approach axis `a` (GCP frame): the smallest
-    such rotation, or for `a = −e_z` a half turn about x. `R = viewing_ray_frame(p) @ Q` then puts the
-    hand's approach axis on the viewing ray (`R @ a` = the ray)."""
-    a = np.asarray(approach, dtype=np.float64)
-    a = a / np.linalg.norm(a)
-    z = np.array([0.0, 0.0, 1.0])
-    c = float(a @ z)
-    if c > 1.0 - 1e-12:
-        return np.eye(3)
-    if c < -1.0 + 1e-12:
-        return np.diag([1.0, -1.0, -1.0])
-    k = np.cross(a, z)
-    k /= np.linalg.norm(k)
-    K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
-    angle = np.arccos(np.clip(c, -1.0, 1.0))
-    return np.eye(3) + np.sin(angle) * K + (1.0 - np.cos(angle)) * (K @ K)
 
 
 class CentroidMethod(GraspMethod):
@@ -125,7 +106,10 @@ class OracleMethod(GroundTruthMethod):
     def for_task(cls, task) -> OracleMethod:
         from graspbench.dataset import SampleConfig
 
-        cfg = SampleConfig.from_section(task.config["dataset"])
+        from graspbench.hands import load_hand
+
+        # Φ for this hand: its approach axis where Φ's z (ARMAR-III's approach) points
+        cfg = SampleConfig.from_section(task.config["dataset"], load_hand(task.config["hand"]).approach_axis)
         return cls(task.config["hand"], cfg.phi, cfg.theta, cfg.omega)
 
     def poses(self, object_name: str) -> np.ndarray:
@@ -157,7 +141,8 @@ class OracleMethod(GroundTruthMethod):
         return T[i]
 
     def describe(self) -> dict[str, Any]:
-        return {**super().describe(), "hand": self.hand, "theta": self.theta, "omega": self.omega}
+        return {**super().describe(), "hand": self.hand, "theta": self.theta, "omega": self.omega,
+                "phi": np.round(self.phi, 12).tolist()}
 
     def input_digests(self, objects) -> dict[str, str | None]:
         """`{object: SHA-256 (16 hex) of its grasp-database file}` (None where there is none): what the
