@@ -49,10 +49,10 @@ class CentroidMethod(GraspMethod):
 
     name = "centroid"
     z_compensation = False
+    approach: tuple[float, float, float] = (0.0, 0.0, 1.0)  # the default for subclasses with their own __init__
 
     def __init__(self, approach=(0.0, 0.0, 1.0)):
         self.approach = tuple(float(x) for x in np.asarray(approach, dtype=np.float64) / np.linalg.norm(approach))
-        self._Q = approach_alignment(self.approach)
 
     @classmethod
     def for_task(cls, task) -> CentroidMethod:
@@ -62,7 +62,7 @@ class CentroidMethod(GraspMethod):
 
     def predict(self, depth: np.ndarray, camera: Any = None) -> np.ndarray:
         p = surface_centroid(depth, camera)
-        return make_pose(viewing_ray_frame(p) @ self._Q, p)
+        return make_pose(viewing_ray_frame(p) @ approach_alignment(self.approach), p)
 
     def describe(self) -> dict[str, Any]:
         return {**super().describe(), "approach": list(self.approach)}
