@@ -185,8 +185,9 @@ def run_seconds(task_name: str, hand: str) -> dict:
         p = json.loads(prov.read_text())
         samples = 19 * int(p.get("samples_per_object", 0)) or None
         if samples and p.get("seconds"):
+            # provenance "seconds": the chunks' own times summed over every worker (process seconds)
             out[p["method"]] = {"seconds": p["seconds"], "workers": p.get("workers"),
-                                "cpu_ms_per_sample": 1e3 * p["seconds"] * (p.get("workers") or 1) / samples}
+                                "cpu_ms_per_sample": 1e3 * p["seconds"] / samples}
     return out
 
 
@@ -220,7 +221,7 @@ def markdown(report: dict) -> str:
             lines.append(f"- **{name}**: " + ", ".join(f"{k} {v}" for k, v in sorted(o.items(), key=lambda kv: -kv[1]))
                          + (f"; missing databases: {', '.join(h['acceptance']['missing'])}" if h["acceptance"]["missing"] else ""))
     lines += ["", "Committed quick runs (`results/<task>@<hand>/<method>/provenance.json`): CPU ms per evaluation "
-              "sample (seconds × workers / samples; includes the view, the method, Z-compensation and AVPP):", ""]
+              "sample (the chunks' seconds summed over the workers / samples; includes the view, the method, Z-compensation and AVPP):", ""]
     for name, h in report["hands"].items():
         if "error" not in h and h["runs"]:
             lines.append(f"- **{name}**: " + ", ".join(f"{m} {f(r['cpu_ms_per_sample'], 0)}" for m, r in h["runs"].items()))
