@@ -181,9 +181,10 @@ def run_seconds(task_name: str, hand: str) -> dict:
     """Wall seconds per evaluation sample of the committed quick runs of this hand (results/<task>@<hand>/)."""
     out = {}
     base = task_name if hand == load_task(task_name).config["hand"] else f"{task_name}@{hand}"
+    n_objects = len(load_task(task_name).config["objects"]["eval"])
     for prov in sorted((paths.results_dir() / base).glob("*/provenance.json")):
         p = json.loads(prov.read_text())
-        samples = 19 * int(p.get("samples_per_object", 0)) or None
+        samples = n_objects * int(p.get("samples_per_object", 0)) or None
         if samples and p.get("seconds"):
             # provenance "seconds": the chunks' own times summed over every worker (process seconds)
             out[p["method"]] = {"seconds": p["seconds"], "workers": p.get("workers"),
