@@ -39,6 +39,8 @@ def _objects():
 
 
 OBJECTS = _objects()
+# fixed per-object seeds (never hash(): it changes with PYTHONHASHSEED, so each run would test other cases)
+_SEEDS = {name: 101 + 17 * i for i, name in enumerate(sorted(OBJECTS))}
 
 
 def _approaches(scene, parts, n, seed):
@@ -97,7 +99,7 @@ def test_engine_equals_reference(hand_name, obj):
     """Random surface-normal approaches (the planner's poses), engine batch vs the naive loop."""
     hand = load_hand(hand_name)
     scene = HandScene(hand, convex_parts_object(obj, OBJECTS[obj]))
-    poses = _approaches(scene, OBJECTS[obj], 12, seed=hash(obj) % 1000)
+    poses = _approaches(scene, OBJECTS[obj], 12, seed=_SEEDS[obj])
     # include poses that start in collision: the hand's base (its palm) moved to the object's centre
     pushed = poses[:3].copy()
     gcp_in_base = hand.site_pose_in_base(hand.gcp_site)[:3, 3]

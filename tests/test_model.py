@@ -111,8 +111,9 @@ def test_max_pool_values_and_gradient_equal_flax_including_ties():
     for window, stride, padding in ((3, 2, "SAME"), (3, 2, "VALID"), (2, 2, "SAME"), (3, 3, "SAME")):
         ours = lambda v: jnp.sum(jnp.sin(max_pool(v, window, stride, padding)) * w)
         ref = lambda v: jnp.sum(jnp.sin(nn.max_pool(v, (window, window), (stride, stride), padding)) * w)
-        assert float(ours(x)) == float(ref(x))
-        np.testing.assert_array_equal(np.asarray(jax.grad(ours)(x)), np.asarray(jax.grad(ref)(x)))
+        # two compiled graphs: the pooled values are exact (max), the weighted sums are float32 round-off
+        assert float(ours(x)) == pytest.approx(float(ref(x)), rel=1e-6, abs=1e-6)
+        np.testing.assert_allclose(np.asarray(jax.grad(ours)(x)), np.asarray(jax.grad(ref)(x)), rtol=1e-6, atol=1e-7)
 
 
 # ---------------------------------------------------------------------- loss
@@ -294,17 +295,25 @@ def test_dataset_source_streams_every_training_sample_once_per_epoch_and_trains(
 
 
 # ---------------------------------------------------------------------- checkpoints and inference
+# Two compiled graphs (the training state's apply vs the loaded checkpoint's predict) may fuse and order
+# float32 sums differently per CPU (14/30 elements differed by up to 6e-8 on an AMD EPYC): the parity is
+# to float32 round-off of the network's outputs (|y| < ~10), not bit equality.
+CKPT_RTOL, CKPT_ATOL = 1e-5, 1e-6
+
+
 def test_checkpoint_save_then_load_gives_identical_predictions(trained):
     cfg, wd, _, (depth, _) = trained
     state_params = ckpt.restore(wd, create_train_state(cfg))[0].params
     direct = np.asarray(build_model(cfg).apply({"params": state_params}, depth[:5]))
     loaded = load_checkpoint(wd)
-    np.testing.assert_array_equal(loaded.predict_labels(depth[:5]), direct.astype(np.float64))
+    np.testing.assert_allclose(loaded.predict_labels(depth[:5]), direct.astype(np.float64),
+                               rtol=CKPT_RTOL, atol=CKPT_ATOL)
     one = loaded.predict_labels(depth[0, ..., 0])  # the single-image path (transposed dense kernel)
-    np.testing.assert_allclose(one[0], direct[0], rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(one[0], direct[0], rtol=CKPT_RTOL, atol=CKPT_ATOL)
     no_export = wd.parent / "no_export"
     shutil.copytree(wd, no_export, ignore=shutil.ignore_patterns(ckpt.PARAMS_FILE, ".lock"))
-    np.testing.assert_array_equal(load_checkpoint(no_export).predict_labels(depth[:5]), direct.astype(np.float64))
+    np.testing.assert_allclose(load_checkpoint(no_export).predict_labels(depth[:5]), direct.astype(np.float64),
+                               rtol=CKPT_RTOL, atol=CKPT_ATOL)
 
 
 def test_training_writes_the_training_depth_that_the_dcnn_method_reads(trained):
