@@ -32,9 +32,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     src.add_argument("--synthetic", type=int, metavar="N",
                      help="SMOKE TEST ONLY: train on N generated toy images (one elliptical dome each; not the "
                           "paper's data) held in memory")
-    p.add_argument("--config", choices=["paper", "cpu", "tiny"], default=None,
+    p.add_argument("--config", choices=["paper", "cpu", "mh", "tiny", "tiny-mh"], default=None,
                    help="preset (default: the task's [model] preset, else cpu): paper = the paper's network "
-                        "(61.6 M parameters, batch 128, for a GPU); cpu = reduced for 2 CPU cores; tiny = tests")
+                        "(61.6 M parameters, batch 128, for a GPU); cpu = reduced for 2 CPU cores; mh = the "
+                        "multi-hypothesis DCNN (method dcnn-mh, ~1 h on 2 cores); tiny, tiny-mh = tests")
     p.add_argument("--steps", type=int, default=None, metavar="N", help="total training steps (overrides the preset)")
     p.add_argument("--workdir", default=None, metavar="DIR", help="model folder (default data/models/<task>-<config>)")
     p.add_argument("--resume", action="store_true", help="continue from the latest checkpoint in the workdir")
@@ -112,7 +113,7 @@ class _Progress:
 
 def _train(args: argparse.Namespace) -> int:
     from graspbench.model.config import get_config
-    from graspbench.model.train import ArraySource, DatasetSource, synthetic_arrays, train_and_evaluate
+    from graspbench.model.train import ArraySource, synthetic_arrays, train_and_evaluate
     from graspbench.paths import data_dir
 
     camera = None
@@ -147,7 +148,12 @@ def _train(args: argparse.Namespace) -> int:
     overrides.update(_parse_sets(args.set))
     cfg = cfg.override(overrides) if overrides else cfg
     if args.task:
-        train, val = DatasetSource.split(ds, cfg.train.val_fraction, cfg.train.seed, cfg.train.pool_shards)
+        from graspbench.model.targets import object_split_source
+
+        train, val = object_split_source(ds, cfg)
+        if cfg.train.val_objects:
+            print(f"validation on unseen objects: {', '.join(cfg.train.val_objects)} held out of training "
+                  f"({val.num_samples if val else 0} samples)", file=sys.stderr)
     else:
         h, w = cfg.model.input_shape
         print(f"SYNTHETIC toy data: {args.synthetic} generated {h}×{w} images (smoke test, not the paper's data)",

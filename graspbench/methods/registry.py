@@ -2,7 +2,8 @@
 
     dcnn                 the task's DCNN checkpoint ([evaluation] checkpoint, default "<task>-cpu",
                          looked up in data/models then assets/models)
-    dcnn:NAME_OR_PATH    a given checkpoint folder
+    dcnn-mh              the multi-hypothesis DCNN ("<task>-mh", then "table1-mh": graspbench.model.hypotheses)
+    dcnn:NAME_OR_PATH    a given checkpoint folder (either head)
     oracle | centroid | random
     package.module:Class a user's method: `Class(task=task)` if it takes `task`, else `Class()`
 
@@ -18,7 +19,7 @@ import re
 from graspbench.errors import GraspbenchError
 from graspbench.methods.base import GraspMethod
 
-BUILTIN = ("dcnn", "oracle", "centroid", "random")
+BUILTIN = ("dcnn", "dcnn-mh", "oracle", "centroid", "random")
 
 
 class MethodError(GraspbenchError, ValueError):
@@ -71,7 +72,7 @@ def checkpoint_hand(folder) -> str | None:
     return None
 
 
-def dcnn_checkpoint(task) -> str:
+def dcnn_checkpoint(task, preset: str = "cpu") -> str:
     """The checkpoint `dcnn` means for a task, trained for the task's hand: [evaluation] checkpoint, else
     a model trained for the task ("<task name>-cpu"), else the shipped "table1-cpu" (for its hand,
     armar3_right; "table1@<hand>-cpu" for another hand). A checkpoint whose train_info names another
@@ -81,7 +82,9 @@ def dcnn_checkpoint(task) -> str:
     hand = task.config["hand"]
     ev = task.config.get("evaluation", {}) or {}
     explicit = str(ev["checkpoint"]) if ev.get("checkpoint") else None
-    candidates = ([explicit] if explicit else []) + [f"{task.name}-cpu", f"table1@{hand}-cpu", "table1-cpu"]
+    if preset != "cpu":
+        explicit = None  # [evaluation] checkpoint names the dcnn method's model
+    candidates = ([explicit] if explicit else []) + [f"{task.name}-{preset}", f"table1@{hand}-{preset}", f"table1-{preset}"]
     other: list[str] = []
     for name in dict.fromkeys(candidates):
         folder = checkpoint_folder(name)
@@ -110,17 +113,20 @@ def load_method(spec: str, task) -> GraspMethod:
     """The method named by `spec` (see the module docstring), configured for `task`."""
     from graspbench.methods import baselines
 
-    if spec == "dcnn" or spec.startswith("dcnn:"):
+    if spec in ("dcnn", "dcnn-mh") or spec.startswith("dcnn:"):
         from graspbench.methods.dcnn import DcnnMethod
 
-        ckpt = spec[5:] if spec.startswith("dcnn:") else dcnn_checkpoint(task)
+        ckpt = spec[5:] if spec.startswith("dcnn:") else dcnn_checkpoint(task, "mh" if spec == "dcnn-mh" else "cpu")
         folder = checkpoint_folder(ckpt)
         trained_for = checkpoint_hand(folder) if folder is not None else None
         if trained_for is not None and trained_for != task.config["hand"]:
             raise DcnnUnavailable(f"{spec}: checkpoint {ckpt!r} was trained for hand {trained_for!r}, the task "
                                   f"{task.name!r} uses {task.config['hand']!r}: its grasps are another hand's")
         m = DcnnMethod(ckpt)
-        m.name = "dcnn" if spec == "dcnn" else m.name
+        m.name = spec if spec in ("dcnn", "dcnn-mh") else m.name
+        if spec == "dcnn-mh" and not m.predictor.multi:
+            raise MethodError(f"dcnn-mh: checkpoint {ckpt!r} has the single-pose head "
+                              f"({m.predictor.cfg.model.head!r}); train one with --config mh")
         return m
     if spec == "oracle":
         return baselines.OracleMethod.for_task(task)

@@ -30,6 +30,7 @@ from graspbench.errors import GraspbenchError
 
 FORMAT_VERSION = 1
 LOSS_VARIANTS = ("paper", "wrapped", "geodesic")
+HEADS = ("rpy", "multi")
 LR_SCHEDULES = ("constant", "cosine", "warmup_cosine")
 DTYPES = ("float32", "bfloat16")
 
@@ -69,10 +70,21 @@ class ModelConfig:
     label_scale: tuple[float, ...] = (0.1, 0.1, 0.1, 1.0, 1.0, 1.0)
     dtype: str = "float32"                 # compute dtype ("bfloat16" on GPUs); parameters stay float32
     remat: bool = False                    # recompute the conv blocks in the backward pass (less memory)
+    # "rpy": the paper's head, 6 outputs (x, y, z, roll, pitch, yaw). "multi": `hypotheses` poses, each
+    # (x, y, z) m + a 6-D rotation (two columns of R, Zhou et al. 2019) + a confidence logit
+    # (graspbench.model.hypotheses); label_offset[3:] is then the reference rotation (rpy) the 6-D
+    # outputs start from.
+    head: str = "rpy"
+    hypotheses: int = 1
 
     @property
     def input_shape(self) -> tuple[int, int]:
         return (self.input_height, self.input_width)
+
+    @property
+    def output_shape(self) -> tuple[int, ...]:
+        """Per image: (6,) for the rpy head, (hypotheses, 10) for the multi head."""
+        return (6,) if self.head == "rpy" else (self.hypotheses, 10)
 
 
 @dataclass(frozen=True)
@@ -84,6 +96,18 @@ class LossConfig:
     variant: str = "paper"
     theta: float = 0.02                    # m, position normaliser (III-D)
     omega: float = math.pi / 16            # rad, rotation normaliser
+    # multi head only (graspbench.model.hypotheses): each sample's label is its `targets` database grasps
+    # nearest Φ (the paper's label first); relaxed winner-takes-all with weight `wta_epsilon` spread over
+    # the other hypotheses; the confidence logits learn which hypothesis wins (cross-entropy, weight
+    # `confidence_weight`).
+    targets: int = 1
+    wta_epsilon: float = 0.05
+    confidence_weight: float = 0.5
+
+    def label_width(self, head: str) -> int:
+        """Columns of a label row: 6 (x, y, z, roll, pitch, yaw) for the rpy head; for the multi head
+        targets × 12 (x, y, z m, then R row-major, camera frame, per target)."""
+        return 6 if head == "rpy" else 12 * self.targets
 
 
 @dataclass(frozen=True)
@@ -103,6 +127,9 @@ class TrainConfig:
     adam_eps: float = 1e-8
     grad_clip_norm: float = 0.0            # 0 = off
     val_fraction: float = 0.05             # of the samples, a seeded index split
+    # training objects held out entirely: validation on unseen objects (replaces val_fraction where set;
+    # never the evaluation objects)
+    val_objects: tuple[str, ...] = ()
     val_every_steps: int = 0               # 0 → once per epoch (and at the end)
     val_max_batches: int = 0               # 0 → the whole validation split
     log_every_steps: int = 10              # metrics are fetched from the device this often
@@ -215,6 +242,14 @@ def validate(cfg: Config) -> None:
         problems.append(f"model.padding must be 'SAME' or 'VALID', got {m.padding!r}")
     if len(m.label_offset) != 6 or len(m.label_scale) != 6:
         problems.append("model.label_offset and label_scale need 6 entries")
+    if m.head not in HEADS:
+        problems.append(f"model.head must be one of {HEADS}, got {m.head!r}")
+    if m.hypotheses < 1 or (m.head == "rpy" and m.hypotheses != 1):
+        problems.append(f"model.hypotheses must be ≥ 1 (1 for the rpy head), got {m.hypotheses}")
+    if l.targets < 1 or not 0.0 <= l.wta_epsilon < 1.0 or l.confidence_weight < 0:
+        problems.append("loss.targets must be ≥ 1, loss.wta_epsilon in [0, 1), loss.confidence_weight ≥ 0")
+    if m.head == "multi" and l.variant != "geodesic":
+        problems.append("the multi head compares rotation matrices: loss.variant must be 'geodesic'")
     if m.dtype not in DTYPES:
         problems.append(f"model.dtype must be one of {DTYPES}, got {m.dtype!r}")
     if l.variant not in LOSS_VARIANTS:
@@ -268,7 +303,32 @@ def tiny() -> Config:
                                     log_every_steps=1, prefetch_batches=2))
 
 
-PRESETS = {"paper": paper, "cpu": cpu, "tiny": tiny}
+def mh() -> Config:
+    """Multi-hypothesis DCNN (`dcnn-mh`), sized for 2 CPU cores: the cpu preset's 50×50 input (4×4
+    average pooling of the 200×200 image), three conv blocks 3×3 32/48/64, dense 256/128, and a head of 8
+    hypotheses (pose + 6-D rotation + confidence) trained against each view's 8 database grasps nearest
+    Φ (graspbench.model.hypotheses)."""
+    return Config(name="mh",
+                  model=ModelConfig(downsample=4, conv_features=(32, 48, 64), kernel_size=3, dense_features=(256, 128),
+                                    head="multi", hypotheses=8,
+                                    label_offset=(0.0, 0.0, 0.42, 0.0, -0.3490658503988659, 0.0)),
+                  loss=LossConfig(variant="geodesic", targets=8),
+                  train=TrainConfig(batch_size=64, num_steps=9000, num_epochs=0, learning_rate=1e-3,
+                                    lr_schedule="warmup_cosine", warmup_steps=300, lr_final_fraction=0.02,
+                                    grad_clip_norm=5.0, val_every_steps=1000, val_max_batches=100,
+                                    checkpoint_every_steps=500,
+                                    val_objects=("golf_ball", "gelatin_box", "tuna_fish_can"),
+                                    log_every_steps=20))
+
+
+def tiny_mh() -> Config:
+    """The multi head for tests: the tiny network with 3 hypotheses against 2 targets."""
+    t = tiny()
+    return Config(name="tiny-mh", model=dataclasses.replace(t.model, head="multi", hypotheses=3),
+                  loss=dataclasses.replace(t.loss, variant="geodesic", targets=2), train=t.train)
+
+
+PRESETS = {"paper": paper, "cpu": cpu, "tiny": tiny, "mh": mh, "tiny-mh": tiny_mh}
 
 
 def get_config(name: str) -> Config:

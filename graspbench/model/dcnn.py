@@ -27,6 +27,7 @@ import numpy as np
 from jax import lax
 
 from graspbench.model.config import Config, ModelConfig
+from graspbench.model.hypotheses import head_output
 
 
 # ---------------------------------------------------------------------- max-pool
@@ -192,7 +193,8 @@ class DenseOutIn(nn.Module):
 
 class DCNN(nn.Module):
     """depth `(B, H, W, 1) float32, m, along the optical axis` (H, W = the config's input size; 0 =
-    background) → `(B, 6) float32` (x, y, z m; roll, pitch, yaw rad), GCP pose in the camera frame.
+    background) → `(B, 6) float32` (x, y, z m; roll, pitch, yaw rad), GCP pose in the camera frame;
+    with `head = "multi"` → `(B, K, 10) float32` hypotheses (graspbench.model.hypotheses).
 
     single_image: the first dense kernel is stored transposed (`DenseOutIn`), faster for B = 1."""
 
@@ -217,6 +219,9 @@ class DCNN(nn.Module):
             else:
                 dense = nn.Dense(f, dtype=dtype, param_dtype=jnp.float32, name=f"dense{i + 1}")
             x = nn.relu(dense(x))
+        if m.head == "multi":  # (B, K, 10): pose, 6-D rotation and confidence per hypothesis
+            raw = nn.Dense(m.hypotheses * 10, dtype=jnp.float32, param_dtype=jnp.float32, name="out")(x.astype(jnp.float32))
+            return head_output(raw, m)
         out = nn.Dense(6, dtype=jnp.float32, param_dtype=jnp.float32, name="out")(x.astype(jnp.float32))
         return jnp.asarray(m.label_offset, jnp.float32) + jnp.asarray(m.label_scale, jnp.float32) * out
 

@@ -27,7 +27,8 @@ from graspbench.errors import GraspbenchError
 from graspbench.model import checkpoint as ckpt
 from graspbench.model.config import Config
 from graspbench.model.dcnn import DCNN, to_single_image_params
-from graspbench.transforms import pose_from_xyz_rpy
+from graspbench.model.hypotheses import to_poses
+from graspbench.transforms import matrix_to_rpy, pose_from_xyz_rpy
 
 
 class InferenceError(GraspbenchError, ValueError):
@@ -73,8 +74,27 @@ class Predictor:
             raise InferenceError(f"depth image {int(np.flatnonzero(bad)[0])} of the batch holds NaN/inf")
         return d[..., None]
 
+    @property
+    def multi(self) -> bool:
+        """A multi-hypothesis model (`ModelConfig.head = "multi"`, graspbench.model.hypotheses)."""
+        return self.cfg.model.head == "multi"
+
     def predict_labels(self, depth) -> np.ndarray:
-        """depth (see the module docstring) → `(B, 6) float64` (x, y, z m; roll, pitch, yaw rad)."""
+        """depth (see the module docstring) → `(B, 6) float64` (x, y, z m; roll, pitch, yaw rad); for a
+        multi-hypothesis model, of its most confident hypothesis."""
+        if self.multi:
+            T = self.predict_poses(depth)
+            return np.stack([np.concatenate([t[:3, 3], matrix_to_rpy(t[:3, :3])]) for t in T]) if len(T) else np.zeros((0, 6))
+        return self._forward(depth)
+
+    def predict_hypotheses(self, depth) -> tuple[np.ndarray, np.ndarray]:
+        """A multi-hypothesis model's `(B, K, 4, 4) float64` poses T_cam_gcp and `(B, K)` confidences."""
+        if not self.multi:
+            raise InferenceError(f"model {self.cfg.name} has one output pose (head {self.cfg.model.head!r}), no hypotheses")
+        return to_poses(self._forward(depth))
+
+    def _forward(self, depth) -> np.ndarray:
+        """The network's raw output, float64: `(B, 6)`, or `(B, K, 10)` for the multi head."""
         d = self._as_batch(depth)
         if len(d) == 1:
             if self._params_single is None:
@@ -88,17 +108,21 @@ class Predictor:
             if size > n:
                 chunk = np.concatenate([chunk, np.zeros((size - n,) + chunk.shape[1:], np.float32)])
             out.append(np.asarray(self._apply(self.params, chunk), dtype=np.float64)[:n])
-        return np.concatenate(out) if out else np.zeros((0, 6))
+        return np.concatenate(out) if out else np.zeros((0,) + self.cfg.model.output_shape)
 
     def predict_poses(self, depth) -> np.ndarray:
-        """depth → `(B, 4, 4) float64` T_cam_gcp, the GCP pose in the camera frame."""
-        return labels_to_poses(self.predict_labels(depth))
+        """depth → `(B, 4, 4) float64` T_cam_gcp, the GCP pose in the camera frame (a multi-hypothesis
+        model's most confident hypothesis)."""
+        if self.multi:
+            T, conf = self.predict_hypotheses(depth)
+            return T[np.arange(len(T)), np.argmax(conf, axis=1)] if len(T) else np.zeros((0, 4, 4))
+        return labels_to_poses(self._forward(depth))
 
     def warmup(self, batch_sizes=(1,)) -> None:
         """Compile for these batch sizes now (first calls otherwise include compilation)."""
         h, w = self.input_shape
         for b in batch_sizes:
-            self.predict_labels(np.full((b, h, w), self.cfg.model.input_offset, np.float32))
+            self._forward(np.full((b, h, w), self.cfg.model.input_offset, np.float32))
 
 
 def load_checkpoint(folder: str | Path, max_batch: int = 64) -> Predictor:

@@ -51,15 +51,17 @@ def _epoch_rng(seed: int, epoch_index: int) -> np.random.Generator:
 
 
 class ArraySource:
-    """In-memory arrays as a `BatchSource`. depth `(N, H, W[, 1]) float32 m`, label `(N, 6)`;
+    """In-memory arrays as a `BatchSource`. depth `(N, H, W[, 1]) float32 m`, label `(N, 6)` (or
+    `(N, 12·M)`, the multi head's targets);
     `indices` selects the samples of this source (e.g. one side of `split_indices`)."""
 
     def __init__(self, depth, label, indices=None, shuffle: bool = True, drop_last: bool = True, name: str = "arrays"):
         depth = np.asarray(depth, dtype=np.float32)
         self.depth = depth if depth.ndim == 4 else depth[..., None]
         self.label = np.asarray(label, dtype=np.float32)
-        if len(self.depth) != len(self.label) or self.label.shape[1:] != (6,):
-            raise TrainingError(f"{name}: need depth (N, H, W[, 1]) and label (N, 6), got {depth.shape} and {self.label.shape}")
+        if len(self.depth) != len(self.label) or self.label.ndim != 2:
+            raise TrainingError(f"{name}: need depth (N, H, W[, 1]) and label (N, L) (L = 6, or 12 per target for the "
+                                f"multi head), got {depth.shape} and {self.label.shape}")
         self.indices = np.arange(len(self.depth)) if indices is None else np.asarray(indices, dtype=np.int64)
         self.shuffle, self.drop_last, self.name = shuffle, drop_last, name
 
@@ -140,6 +142,11 @@ class DatasetSource:
             out.append(carry)
         return out
 
+    def shard_arrays(self, i: int) -> dict[str, np.ndarray]:
+        """Shard `i`'s `depth` (quantised, `(n, H, W) uint16`) and `label` (`(n, L)`): the stored label
+        here; `graspbench.model.targets.TargetSource` computes another."""
+        return self.dataset.load_shard(i, keys=("depth", "label"))
+
     def epoch(self, seed: int, epoch_index: int, batch_size: int, start: int = 0) -> Iterator[tuple]:
         from graspbench.dataset import dequantize_depth
 
@@ -153,9 +160,9 @@ class DatasetSource:
         for i, (rows, s) in enumerate(zip(plan, shard_of)):
             for si in np.unique(s):
                 if int(si) not in cache:
-                    cache[int(si)] = self.dataset.load_shard(int(si), keys=("depth", "label"))
+                    cache[int(si)] = self.shard_arrays(int(si))
             depth = np.empty((len(rows),) + cache[int(s[0])]["depth"].shape[1:] + (1,), np.float32)
-            label = np.empty((len(rows), 6), np.float32)
+            label = np.empty((len(rows),) + cache[int(s[0])]["label"].shape[1:], np.float32)
             for si in np.unique(s):
                 k = np.flatnonzero(s == si)
                 r = rows[k] - self._offsets[si]
@@ -287,8 +294,9 @@ def _takes_start(source) -> bool:
 
 
 def _stream(source, seed: int, batch_size: int, start_epoch: int, start_position: int, shape: tuple[int, int],
-            put_on_device: Callable | None) -> Iterator[_Item]:
-    """Batches from `start_epoch`/`start_position` on, epoch after epoch (full batches only)."""
+            put_on_device: Callable | None, label_width: int = 6) -> Iterator[_Item]:
+    """Batches from `start_epoch`/`start_position` on, epoch after epoch (full batches only); labels
+    `(batch_size, label_width)` (`LossConfig.label_width`)."""
     for e in itertools.count(start_epoch):
         skip = start_position if e == start_epoch else 0
         if skip and _takes_start(source):
@@ -301,9 +309,9 @@ def _stream(source, seed: int, batch_size: int, start_epoch: int, start_position
             if depth.shape[0] != batch_size:
                 pos += 1
                 continue
-            if depth.shape[1:] != (*shape, 1) or label.shape != (batch_size, 6):
+            if depth.shape[1:] != (*shape, 1) or label.shape != (batch_size, label_width):
                 raise TrainingError(f"epoch {e}, batch {pos}: expected depth ({batch_size}, {shape[0]}, {shape[1]}, 1) "
-                                    f"and label ({batch_size}, 6), got {depth.shape} and {label.shape}")
+                                    f"and label ({batch_size}, {label_width}), got {depth.shape} and {label.shape}")
             bad = None
             ok_d = np.isfinite(depth).reshape(batch_size, -1).all(axis=1)
             ok_l = np.isfinite(label).all(axis=1)

@@ -57,6 +57,7 @@ from graspbench.io import atomic_write_json, atomic_write_text, folder_lock
 from graspbench.model import checkpoint as ckpt
 from graspbench.model.config import Config
 from graspbench.model.dcnn import build_model
+from graspbench.model.hypotheses import multi_loss_terms, selected_errors
 from graspbench.model.loss import geodesic_angle, loss_terms, rotation_distance, safe_norm
 from graspbench.model.sources import (  # noqa: F401 - re-exported: the data sources are part of train's API
     ArraySource,
@@ -92,9 +93,11 @@ def make_train_step(cfg: Config, steps: int):
     tx = make_optimizer(cfg, steps)
     schedule = learning_rate_schedule(cfg, steps)
 
+    terms_of = multi_loss_terms if cfg.model.head == "multi" else loss_terms
+
     def train_step(state, depth, label):
         def loss_of(params):
-            terms = loss_terms(model.apply({"params": params}, depth), label, cfg.loss)
+            terms = terms_of(model.apply({"params": params}, depth), label, cfg.loss)
             return terms.loss, terms
 
         (_, terms), grads = jax.value_and_grad(loss_of, has_aux=True)(state.params)
@@ -113,9 +116,13 @@ def make_eval_step(cfg: Config):
 
     def eval_step(params, depth, label, weights):
         pred = model.apply({"params": params}, depth).astype(jnp.float32)
-        pos = safe_norm(pred[:, :3] - label[:, :3])
-        rot = rotation_distance(pred[:, 3:], label[:, 3:], cfg.loss.variant)
-        geo = geodesic_angle(pred[:, 3:], label[:, 3:])
+        if cfg.model.head == "multi":  # the most confident hypothesis against the target nearest it
+            pos, geo = selected_errors(pred, label, cfg.loss)
+            rot = geo
+        else:
+            pos = safe_norm(pred[:, :3] - label[:, :3])
+            rot = rotation_distance(pred[:, 3:], label[:, 3:], cfg.loss.variant)
+            geo = geodesic_angle(pred[:, 3:], label[:, 3:])
         return {"pos": jnp.sum(weights * pos), "rot": jnp.sum(weights * rot), "geo": jnp.sum(weights * geo),
                 "n": jnp.sum(weights)}
 
@@ -420,7 +427,8 @@ def _train_locked(cfg, workdir, source, val_source, resume, steps, progress, sto
 
     mngr = ckpt.manager(workdir, t.keep_checkpoints)
     reader = _Prefetcher(_stream(source, t.seed, B, epoch, position, cfg.model.input_shape,
-                                 lambda a: jax.device_put(a, device)), t.prefetch_batches)
+                                 lambda a: jax.device_put(a, device), cfg.loss.label_width(cfg.model.head)),
+                         t.prefetch_batches)
     report("start", message=f"{'resuming at' if resume else 'starting'} step {int_step} of {steps}: "
                             f"{source.num_samples} training samples, {spe} steps per epoch, batch {B}, "
                             f"device {device.platform}")
