@@ -6,9 +6,10 @@ training images' mean object-pixel depth, the Z-compensation target, is in its t
     in range      tasks/table1-quick.toml       objects at 0.37–0.47 m
     out of range  tasks/table1-distance.toml    objects at 0.30–0.60 m
 
-each with Z-compensation on (to the training depth), off, and on to 0.42 m (`[dataset] distance`, the
-target before issue 14). Every configuration is a real evaluation (`graspbench.benchmark.evaluate`)
-under its own task name (`<task>-z<on|off|042>`, so their chunks do not overwrite each other), resumable,
+each with Z-compensation to the paper's 0.42 m (`[execution] z_target = "paper"`, the default), to the
+training images' mean object-pixel depth (`z_target = "training"`), and off. Every configuration is a
+real evaluation (`graspbench.benchmark.evaluate`) under its own task name (`<task>-z<paper|training|off>`,
+so their chunks do not overwrite each other), resumable,
 with the size of the task files unless `--samples/--perturbations` reduce it (recorded). The samples of
 the out-of-range task are also split by where their bounding-box centre lies: inside [0.37, 0.47] m or
 outside it.
@@ -31,7 +32,8 @@ from graspbench import paths
 from graspbench.io import atomic_write_json, atomic_write_text
 
 TASKS = {"in range": "table1-quick", "out of range": "table1-distance"}
-MODES = {"on": "Z-compensation on (training depth)", "off": "Z-compensation off", "042": "on, to 0.42 m ([dataset] distance)"}
+MODES = {"paper": "on, to 0.42 m (the paper's target, the default)", "training": "on, to the training depth",
+         "off": "Z-compensation off"}
 COLUMNS = [("valid", "valid"), ("nominal_force_closure", "force closure"), ("force_closure", "avg. force closure"),
            ("quality", "quality"), ("avpp", "AVPP necessary"), ("avpp_distance_mm", "AVPP distance")]
 CI_COLUMNS = ("force_closure", "avpp")  # shown with the 95 % bootstrap interval of the mean over objects
@@ -42,14 +44,16 @@ def configured(task, mode: str, samples: int | None, perturbations: int | None):
     from graspbench.tasks import Task
 
     ev = {k: v for k, v in (("samples_per_object", samples), ("perturbations", perturbations)) if v is not None}
-    t = task.with_overrides(execution={"z_compensation": mode != "off"}, evaluation=ev)
+    t = task.with_overrides(execution={"z_compensation": mode != "off",
+                                       "z_target": "training" if mode == "training" else "paper"}, evaluation=ev)
     return Task(f"{task.name}-z{mode}", t.path, t.config)
 
 
 def run(args) -> dict:
     from graspbench import report
     from graspbench.benchmark import (EvaluationConfig, chunk_path, code_version, evaluate, evaluation_key,
-                                      method_fingerprint, work_dir, write_samples_csv)
+                                      method_fingerprint, work_dir, write_samples_csv, z_target)
+    from graspbench.execution import ExecutionConfig
     from graspbench.methods.registry import load_method, method_slug
     from graspbench.tasks import load_task
 
@@ -59,7 +63,7 @@ def run(args) -> dict:
         base = load_task(name)
         for mode in MODES:
             task = configured(base, mode, args.samples, args.perturbations)
-            spec = "dcnn:table1-cpu" if mode != "042" else f"dcnn:{_model_at_042()}"
+            spec = "dcnn:table1-cpu"
             method = load_method(spec, task)  # what the worker processes load too
             t1 = time.perf_counter()
             res = evaluate(task, spec, workers=args.workers, write_results=False, progress=_progress(task.name))
@@ -74,7 +78,8 @@ def run(args) -> dict:
             assert all(json.loads(chunk_path(work, o, 0).read_text())["key"] == key for o in objects)
             table = report.aggregate(recs, seed=cfg.seed, n_boot=cfg.bootstrap, objects=objects)
             meta = {"task": name, "configuration": task.name, "where": where, "z_compensation": MODES[mode],
-                    "z_target_m": None if mode == "off" else method.training_depth,
+                    "z_target_m": None if mode == "off" else z_target(method, ExecutionConfig.from_section(
+                        task.config.get("execution"), task.config["dataset"]["distance"])),
                     "distance_m": [round(task.config["dataset"]["distance"] - task.config["dataset"]["distance_spread"], 4),
                                    round(task.config["dataset"]["distance"] + task.config["dataset"]["distance_spread"], 4)],
                     "samples_per_object": cfg.samples_per_object, "perturbations": cfg.perturbations,
@@ -104,24 +109,6 @@ def _drop_lock_only(folder) -> None:
 
     if folder.is_dir() and all(p.is_dir() and {q.name for q in p.iterdir()} <= {".lock"} for p in folder.iterdir()):
         shutil.rmtree(folder)
-
-
-def _model_at_042():
-    """A copy of the shipped model folder whose training_depth.json says 0.42 m (the old target), under
-    data/models/ (the evaluation's worker processes load the method from its spec)."""
-    import shutil
-
-    from graspbench import training_depth
-
-    src = paths.assets_dir() / "models" / "table1-cpu"
-    dst = paths.data_dir() / "models" / "table1-cpu-target042"
-    dst.mkdir(parents=True, exist_ok=True)
-    for f in ("config.json", "camera.json", "params.msgpack"):
-        shutil.copyfile(src / f, dst / f)
-    stat = training_depth.read(src)
-    training_depth.write(dst, {**stat, "mean_m": 0.42, "note": "NOT the training statistic: [dataset] distance, the "
-                                                               "Z-compensation target before issue 14 (bench_zcomp.py)"})
-    return dst
 
 
 def _bands(recs, objects, cfg, task) -> dict:
@@ -157,7 +144,7 @@ def markdown(summary: dict) -> str:
     r0 = rows[0]
     lines = ["# Z-compensation in and out of the training range", "",
              f"The shipped DCNN `table1-cpu` (trained with objects at {TRAIN_RANGE[0]:.2f}–{TRAIN_RANGE[1]:.2f} m; "
-             f"training depth {r0['z_target_m'] * 1000:.1f} mm, assets/models/table1-cpu/training_depth.json), "
+             "training depth in assets/models/table1-cpu/training_depth.json), "
              f"{r0['samples_per_object']} samples per object, {r0['perturbations']} perturbations, 19 objects, "
              f"protocol `{r0['protocol']}`; Table I means over objects. Made by `{r0['command']}`; per-configuration "
              "tables in the folders beside this file.", "",

@@ -269,11 +269,15 @@ def wants_z_compensation(method, exec_cfg) -> bool:
 
 
 def z_target(method, exec_cfg) -> float:
-    """The depth (m) Z-compensation shifts the object pixels' mean to: the method's training depth (a
-    DCNN's: the mean object-pixel depth of its training images, `graspbench.training_depth`), else the
-    task's `[execution] distance` (default `[dataset] distance`)."""
+    """The depth (m) Z-compensation shifts the object pixels' mean to: `[execution] distance` (default
+    `[dataset] distance`, 0.42 m: the paper's "desired average distance of 42cm", §III-F) under
+    `z_target = "paper"` (the default); under `z_target = "training"` the method's training depth (a
+    DCNN's: the mean object-pixel depth of its training images, `graspbench.training_depth`), else
+    `distance`."""
     t = getattr(method, "training_depth", None)
-    return float(t) if t is not None else float(exec_cfg.distance)
+    if getattr(exec_cfg, "z_target", "paper") == "training" and t is not None:
+        return float(t)
+    return float(exec_cfg.distance)
 
 
 def run_method(method, depth, camera, exec_cfg, polytopes, truth: tuple[str, np.ndarray] | None = None,
@@ -720,8 +724,9 @@ def _evaluate_locked(task, method_spec, method, cfg, key, fp, folder, work, work
         "execution": task.config.get("execution") or {},
         "z_compensation": {"on": wants_z_compensation(method, _exec_config(task)),
                            "target_m": z_target(method, _exec_config(task)),
-                           "from": "the method's training depth" if getattr(method, "training_depth", None) is not None
-                           else "[execution] distance"},
+                           "from": ("the method's training depth" if _exec_config(task).z_target == "training"
+                                    and getattr(method, "training_depth", None) is not None
+                                    else "[execution] distance (the paper's 42 cm)")},
         "commit": git_commit(), "versions": versions(),
         "command": command or run_command(task, method_spec),
         "predict_batch_failures": sum(1 for c in chunks.values() if c.get("predict_batch_error")),
@@ -767,6 +772,11 @@ def write_results_folder(folder: Path, records: list[dict], objects: list[str], 
     from graspbench import leaderboard, report
 
     table = report.aggregate(records, seed=cfg.seed, n_boot=cfg.bootstrap, objects=objects, protocols=cfg.protocols)
+    from graspbench.paired import against_baseline
+
+    paired = against_baseline(records, folder.parent, folder.name, seed=cfg.seed, n_boot=cfg.bootstrap)
+    if paired is not None:  # the same views scored by the baseline (centroid) run of this task folder
+        table["paired"] = paired
     title = f"Table I — task `{meta['task']}`, method `{meta['method']}`"
     files: dict[str, Any] = dict(report.write_table(folder, table, title=title, meta=meta))
     files["samples"] = write_samples_csv(folder / "samples.csv", records, cfg.protocols)

@@ -3,11 +3,13 @@
 Both wrap *any* grasp method (`graspbench.methods.GraspMethod`), which is why they live here and not
 in the DCNN:
 
-* **Z-compensation** shifts the object's pixels by one subtraction so that their mean depth is the
-  mean object-pixel depth of the method's training images (a DCNN's model folder carries it,
-  `graspbench.training_depth`; 0.386 m for the shipped table1-cpu — not the 0.42 m of the object's
-  bounding-box centre), runs the method on the shifted image and adds the same shift back onto
-  the predicted grasp's z (camera frame). Background pixels (0) stay 0. It is a depth shift, not a
+* **Z-compensation** shifts the object's pixels by one subtraction so that their mean depth is
+  "the desired average distance of 42cm" (§III-F: `[execution] z_target = "paper"`, the default, which
+  is `[execution] distance`, default `[dataset] distance` = 0.42 m), or, with `z_target = "training"`,
+  the mean object-pixel depth of the method's training images (a DCNN's model folder carries it,
+  `graspbench.training_depth`; 394.9 mm for the shipped table1-cpu — the visible surface, nearer than
+  the 0.42 m of the object's bounding-box centre), runs the method on the shifted image and adds the same
+  shift back onto the predicted grasp's z (camera frame). Background pixels (0) stay 0. It is a depth shift, not a
   re-projection: the object keeps its size in pixels, as in the paper.
 * **AVPP** (approach vector post-processing) places the open hand at the predicted GCP pose and tests
   it against the depth image alone — never the object's mesh. Every object pixel is back-projected to
@@ -53,6 +55,9 @@ from graspbench.render import backproject
 DEFAULT_DISTANCE = 0.42  # m: the training distance of tasks/table1.toml
 
 
+Z_TARGETS = ("paper", "training")
+
+
 class ExecutionError(GraspbenchError, ValueError):
     """A depth image that cannot be executed on (empty, NaN), or a bad execution setting."""
 
@@ -63,12 +68,15 @@ class ExecutionConfig:
     """The `[execution]` section of a task. Lengths m.
 
     z_compensation: shift depth before the method (methods may opt out, see
-    `GraspMethod.z_compensation`) to the method's training depth (`GraspMethod.training_depth`, a
-    DCNN's model folder) or, for a method without one, to `distance`; avpp: run AVPP; step: AVPP's back-off step; max_distance: how far
+    `GraspMethod.z_compensation`); z_target: what to shift the object pixels' mean depth to — "paper"
+    (default): `distance`, the paper's "desired average distance of 42cm" (§III-F); "training": the
+    method's training depth (`GraspMethod.training_depth`, a DCNN's model folder; `distance` for a
+    method without one); avpp: run AVPP; step: AVPP's back-off step; max_distance: how far
     AVPP may move the hand before it gives up; point_size: half-size of a depth pixel's cube in pixel
     footprints (0.5 = the pixel's own footprint)."""
 
     z_compensation: bool = True
+    z_target: str = "paper"
     distance: float = DEFAULT_DISTANCE
     avpp: bool = True
     step: float = 0.005
@@ -80,6 +88,10 @@ class ExecutionConfig:
             v = getattr(self, key)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ExecutionError(f"[execution] {key} must be a positive number of metres, got {v!r}")
+        if self.z_target not in Z_TARGETS:
+            raise ExecutionError(f"[execution] z_target must be one of {', '.join(map(repr, Z_TARGETS))} "
+                                 f"(\"paper\": [execution] distance, 0.42 m by default; \"training\": the method's "
+                                 f"training depth), got {self.z_target!r}")
         if not (self.point_size >= 0 and math.isfinite(self.point_size)):
             raise ExecutionError(f"[execution] point_size must be >= 0, got {self.point_size!r}")
 

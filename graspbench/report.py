@@ -527,6 +527,9 @@ def markdown(table: dict, *, title: str, meta: dict) -> str:
                   _md_table(ph, prow), ""]
         if simox:
             parts += [FC_FOOTNOTE, ""]
+    from graspbench.paired import markdown as paired_markdown
+
+    parts += paired_markdown(table.get("paired"))
     parts += [
         f"## 95% confidence intervals (protocol `{head}`)",
         "",

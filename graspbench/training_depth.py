@@ -1,5 +1,6 @@
-"""The training data's object depth: what Z-compensation shifts an image to (Schmidt et al. 2018, §III-F:
-"the mean of the depth values [is shifted] to the mean of the training data").
+"""The training data's object depth: what Z-compensation shifts an image to under `[execution] z_target =
+"training"`. (The paper, §III-F, shifts "by the difference to the desired average distance of 42cm",
+its rendering distance — `z_target = "paper"`, the default; this statistic is the named alternative.)
 
 The statistic is over the training images: for each image the mean depth of its object pixels
 (`graspbench.views.object_depth_mean`, the quantity `graspbench.execution.z_compensate` shifts),
@@ -18,7 +19,8 @@ Where it comes from and where it goes:
   dataset manifest when the dataset is here, else by drawing the first N training views of every
   training object again (`graspbench.views.draw_view` on the sample streams `sample_rng(seed, o, k)`,
   k < N: the dataset's own first N samples per object, not stored, so deterministic);
-* `graspbench.methods.DcnnMethod` reads it (`training_depth`, m) and the evaluation shifts to it;
+* `graspbench.methods.DcnnMethod` reads it (`training_depth`, m) and the evaluation shifts to it
+  under `z_target = "training"`;
   a model folder without the file is an error naming the folder and the command above.
 
 `training_depth.json`: {"mean_m", "std_m", "images", "pixel_mean_m", "definition", "source": {...}}.
