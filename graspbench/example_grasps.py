@@ -146,7 +146,7 @@ def render_grasp_on_object(hand_name: str, object_name: str, T_obj_gcp, q=None, 
     T = np.asarray(T_obj_gcp, dtype=np.float64)
     scene = HandScene(hand, asset.mjcf_model(), visual=True)
     scene.set_gcp_pose(T)
-    scene.set_joints(np.zeros(len(hand.joints)) if q is None else np.asarray(q, dtype=np.float64))
+    scene.set_joints(hand.open_q if q is None else np.asarray(q, dtype=np.float64))
     scene.forward()
     a = T[:3, :3] @ np.asarray(hand.approach_axis if hand_axis is None else hand_axis, dtype=np.float64)
     side = np.cross(a, [0.0, 0.0, 1.0])

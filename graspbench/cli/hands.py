@@ -24,22 +24,22 @@ def _list(args) -> int:
     """One row per hand folder; a broken folder is a row with its error (exit status 1), never a crash."""
     from graspbench.hands.registry import hand_hash, scan_hands
 
-    rows = [("name", "source", "joints", "actors", "preshapes", "protocol", "hash")]
+    rows = [("name", "source", "joints", "actors", "preshapes", "protocol", "open", "hash")]
     broken = []
     for e in scan_hands():
         if not e.ok:
-            rows.append((e.name, "BROKEN", "-", "-", "-", "-", "-"))
+            rows.append((e.name, "BROKEN", "-", "-", "-", "-", "-", "-"))
             broken.append(e)
             continue
         h = e.spec
         try:
             digest = hand_hash(h)
         except Exception as exc:  # noqa: BLE001 - a file the model uses vanished since it loaded
-            rows.append((e.name, "BROKEN", "-", "-", "-", "-", "-"))
+            rows.append((e.name, "BROKEN", "-", "-", "-", "-", "-", "-"))
             broken.append(type(e)(e.name, e.folder, None, str(exc)))
             continue
         rows.append((h.name, h.source_file.name, str(len(h.joints)), str(len(h.actors)),
-                     ", ".join(sorted(h.preshapes)) or "-", h.protocol, digest))
+                     ", ".join(sorted(h.preshapes)) or "-", h.protocol, _open_text(h), digest))
     widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
     for k, r in enumerate(rows):
         print("  ".join(c.ljust(w) for c, w in zip(r, widths)).rstrip())
@@ -48,6 +48,13 @@ def _list(args) -> int:
     for e in broken:
         print(f"\n{e.name}: {e.error}")
     return 1 if broken else 0
+
+
+def _open_text(hand) -> str:
+    """The open configuration: "0" when every actor joint opens at 0, else the joints that open at the
+    limit nearest 0 (their range excludes 0), `name=value` (rad or m)."""
+    off = [f"{j.name}={j.open:g}" for j in hand.joints if j.open != 0.0]
+    return " ".join(off) if off else "0"
 
 
 def _show(args) -> int:

@@ -4,7 +4,8 @@ A coupling says `y = y0 + sum_k c_k·(x - x0)^k` (MuJoCo's `<equality><joint pol
 `x0`, `y0` the joints' reference values), clamped to the follower's range. They come from three
 places, in this order (`read_couplings`):
 
-1. the MJCF's active `<equality><joint joint1 joint2 polycoef>`: joint1 follows joint2 — unless the
+1. the MJCF's active `<equality><joint joint1 joint2 polycoef>` (a URDF's `<mimic>` is converted to
+   one, `graspbench.hands.urdf`): joint1 follows joint2 — unless the
    manifest's `uncouple` names one of its joints (a self-centring gripper whose mirrored fingers are
    closed as independent actors, each until its own contact);
 2. the MJCF's actuated fixed tendons (`<tendon><fixed>` driven by an actuator) with one member that
@@ -21,10 +22,32 @@ both compute the very same follower values, bit for bit.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import mujoco
 import numpy as np
 from numba import njit
+
+
+@dataclass(frozen=True)
+class CouplingSpec:
+    """A joint that follows another: `y = y0 + sum_k polycoef[k]·(x - x0)^k`, clamped to `range`.
+
+    `joint` (follower) and `driver` are joint names (the driver is an actor joint or an earlier
+    coupling's joint); `y0`, `x0` their reference values (MuJoCo's qpos0); `range` the follower's
+    limits (rad or m); `root` the actor joint at the start of the chain; `gain` a bound on
+    |dy/d root| over the driver's range (chained through earlier couplings), for the closing engine's
+    distance bounds; `origin` where it was declared (for messages)."""
+
+    joint: str
+    driver: str
+    polycoef: tuple[float, float, float, float, float]
+    y0: float
+    x0: float
+    range: tuple[float, float]
+    root: str
+    gain: float
+    origin: str
 
 
 @njit(cache=True)
@@ -48,6 +71,12 @@ def apply_followers(qpos, fol_i, fol_f, start, stop):
                                    fol_f[t, 5], fol_f[t, 6], fol_f[t, 7], fol_f[t, 8], qpos[fol_i[t, 1]])
 
 
+def follow_value(c: CouplingSpec, x: float) -> float:
+    """The follower's value for driver value `x` (a Python float through the compiled `follow`)."""
+    a = c.polycoef
+    return float(follow(a[0], a[1], a[2], a[3], a[4], c.y0, c.x0, c.range[0], c.range[1], float(x)))
+
+
 def gain_bound(polycoef, x0: float, lo: float, hi: float) -> float:
     """An upper bound on |dy/dx| of the polynomial over x in [lo, hi] (exact maximum of the derivative's
     magnitude: end points and the derivative's critical points), widened by 1e-9 relative."""
@@ -69,9 +98,7 @@ def read_couplings(model: mujoco.MjModel, manifest_entries: list, actor_joints: 
 
     `actor_joints`: the joints the actors drive; `where`: the model file's name for messages; `err(entry,
     message)` makes the `SpecError`; `uncouple`: joints whose MJCF `<equality joint>` is not a coupling
-    for closing (each must be in one). Returns a tuple of `graspbench.hands.spec.CouplingSpec`."""
-    from graspbench.hands.spec import CouplingSpec
-
+    for closing (each must be in one). Returns a tuple of `CouplingSpec`."""
     J = mujoco.mjtObj.mjOBJ_JOINT
     jname = lambda j: mujoco.mj_id2name(model, J, j)  # noqa: E731
     actors = set(actor_joints)
@@ -96,7 +123,9 @@ def read_couplings(model: mujoco.MjModel, manifest_entries: list, actor_joints: 
         if {jname(j1), jname(j2) if j2 >= 0 else None} & set(uncouple):
             continue
         coef = np.array(model.eq_data[e, :5], dtype=float)
-        origin = f"{where} <equality joint joint1={jname(j1)!r} joint2={jname(j2) if j2 >= 0 else None!r}>"
+        ename = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_EQUALITY, e)
+        named = f" name={ename!r}" if ename else ""  # a converted URDF <mimic>: name='mimic_<joint>'
+        origin = f"{where} <equality joint{named} joint1={jname(j1)!r} joint2={jname(j2) if j2 >= 0 else None!r}>"
         if j2 < 0:
             raise err("couplings", f"{origin} fixes a joint to a constant: not supported, remove it")
         a, b = jname(j1), jname(j2)

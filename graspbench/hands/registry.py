@@ -19,12 +19,14 @@ existed (MJCF text, then manifest), so databases planned earlier for such a hand
 from __future__ import annotations
 
 import hashlib
+import os
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
 
 from graspbench import paths
 from graspbench.errors import GraspbenchError, SpecError
+from graspbench.hands.spec import load_hand, read_model_text
 
 
 @dataclass(frozen=True)
@@ -52,8 +54,6 @@ def hand_folders() -> list[Path]:
 
 def load_entry(folder: Path) -> HandEntry:
     """Load one hand folder; any failure becomes the entry's `error` (never raised)."""
-    from graspbench.hands.spec import load_hand
-
     manifest = folder / "hand.toml"
     if not manifest.is_file():
         return HandEntry(folder.name, folder, None, f"{manifest}: missing hand manifest (a hand folder holds "
@@ -73,8 +73,6 @@ def scan_hands() -> list[HandEntry]:
 
 def require_hand(name: str):
     """`load_hand(name)`, with any failure turned into a SpecError naming the folder (fail fast)."""
-    from graspbench.hands.spec import load_hand
-
     try:
         return load_hand(name)
     except GraspbenchError:
@@ -88,16 +86,15 @@ def require_hand(name: str):
 def model_files(hand) -> dict[str, bytes]:
     """Every file the hand's compiled model reads, `{name: bytes}`: the assets `dm_control.mjcf`
     collects (meshes, textures, height fields; named by file name and content digest) and the MJCF
-    files pulled in by `<include file=...>` (named by their path relative to the hand folder)."""
+    files pulled in by `<include file=...>` (named by their path relative to the hand folder). No name
+    holds an absolute path, so the hash is the same wherever the checkout lies."""
     from dm_control import mjcf
 
     text = model_text(hand)
     out: dict[str, bytes] = {}
     for path in _includes(text, hand.source_file.parent):
-        try:
-            out["include:" + str(path.relative_to(hand.folder))] = path.read_bytes()
-        except ValueError:
-            out["include:" + str(path)] = path.read_bytes()
+        # named relative to the hand folder ("../shared/x.xml" for one beside it), never absolute
+        out["include:" + Path(os.path.relpath(path, hand.folder)).as_posix()] = path.read_bytes()
     try:
         root = mjcf.from_xml_string(text, model_dir=str(hand.source_file.parent))
         assets = root.get_assets()
@@ -111,9 +108,7 @@ def model_files(hand) -> dict[str, bytes]:
 def model_text(hand) -> str:
     """The hand's MJCF text as the scenes attach it, read afresh from disk (URDF converted, the
     manifest's `[sites.*]` added)."""
-    from graspbench.hands import spec as _spec
-
-    return _spec._mjcf_text.__wrapped__(hand.source_file, hand.source_kind, tuple(sorted(hand.extra_sites.items())))
+    return read_model_text(hand.source_file, hand.source_kind, tuple(sorted(hand.extra_sites.items())))
 
 
 def hand_hash(hand) -> str:

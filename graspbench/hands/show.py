@@ -14,6 +14,11 @@ from pathlib import Path
 import numpy as np
 
 from graspbench.errors import SpecError
+from graspbench.hands.spec import load_hand
+from graspbench.sim.closing import close_hand
+from graspbench.sim.scene import HandScene, primitive_object
+from graspbench.transforms import make_pose
+from graspbench.viz import save_panels, snapshot
 
 BALL_RADIUS = 0.035
 BALL_VISUAL_GROUP = 2  # `primitive_object` draws its visual geom in group 2
@@ -22,9 +27,6 @@ BALL_VISUAL_GROUP = 2  # `primitive_object` draws its visual geom in group 2
 def ball_scene(hand, *, visual: bool = False):
     """A `HandScene` with the 70 mm test ball at the origin and the hand's base at `-power_grasp_center`
     (or the GCP's position in the base frame when the manifest has none), open."""
-    from graspbench.sim.scene import HandScene, primitive_object
-    from graspbench.transforms import make_pose
-
     centre = np.array(hand.power_grasp_center if hand.power_grasp_center is not None
                       else hand.site_pose_in_base(hand.gcp_site)[:3, 3])
     ball = primitive_object("sphere", [BALL_RADIUS], rgba=(0.9, 0.35, 0.3, 1.0), name="ball")
@@ -37,7 +39,7 @@ def check_power_grasp_center(hand, scene=None) -> None:
     """Raise `SpecError` (manifest, entry `power_grasp_center`, link names) if the open hand already
     penetrates the 70 mm ball held at the power-grasp centre."""
     scene = scene or ball_scene(hand)
-    scene.set_joints(np.zeros(len(hand.joints)))
+    scene.set_joints(hand.open_q)
     touching = scene.hand_object_collisions(include_static=True)
     if touching:
         raise SpecError(f"{hand.manifest}: power_grasp_center: the open hand already penetrates the 70 mm test "
@@ -48,10 +50,6 @@ def check_power_grasp_center(hand, scene=None) -> None:
 def hand_picture(name: str, out: str | Path) -> tuple[Path, str]:
     """Render the hand open and closed around a 70 mm ball; return the PNG path and a one-line summary.
     Raises `SpecError` if the open hand already touches the ball (see `check_power_grasp_center`)."""
-    from graspbench.hands import load_hand
-    from graspbench.sim.closing import close_hand
-    from graspbench.viz import save_panels, snapshot
-
     hand = load_hand(name)
     scene = ball_scene(hand, visual=True)
     check_power_grasp_center(hand, scene)
@@ -63,7 +61,7 @@ def hand_picture(name: str, out: str | Path) -> tuple[Path, str]:
     elevation = float(np.degrees(np.arcsin(np.clip(-eye[2], -1.0, 1.0))))
     view = dict(lookat=np.zeros(3), distance=0.42, azimuth=azimuth, elevation=elevation)
     groups = tuple(sorted(set(hand.visual_groups) | {BALL_VISUAL_GROUP}))
-    scene.set_joints(np.zeros(len(hand.joints)))
+    scene.set_joints(hand.open_q)
     open_img = snapshot(scene.model, scene.data, show_groups=groups, **view)
     scene.set_joints(result.q)
     closed_img = snapshot(scene.model, scene.data, show_groups=groups, **view)

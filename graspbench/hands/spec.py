@@ -28,7 +28,7 @@ Schema (all lengths in m, angles in rad)::
 
     [preshapes.precision]
     tcp_site = "tcp_precision"         # optional: the site a planner poses instead of the GCP
-    joints = { ring_j0 = 1.0 }         # joints not listed are 0 (open)
+    joints = { ring_j0 = 1.0 }         # joints not listed keep their open value
 
     power_grasp_center = [-0.052, 0.02, 0.11]  # optional, base frame: where a 70 mm ball is held
     protocol = "simox"                 # optional: the quality protocol the planner accepts grasps under
@@ -58,6 +58,7 @@ from __future__ import annotations
 
 import functools
 import tomllib
+import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -66,8 +67,11 @@ import numpy as np
 
 from graspbench import paths
 from graspbench.errors import SpecError
-from graspbench.hands.validate import (check_closed_chains, check_collision_bodies, check_joint_types,
-                                       collision_geoms)
+from graspbench.hands.couplings import CouplingSpec, follow_value, read_couplings
+from graspbench.hands.urdf import urdf_to_mjcf
+from graspbench.hands.validate import (check_closed_chains, check_collision_bodies, check_held_joints,
+                                       check_joint_types, collision_geoms)
+from graspbench.transforms import invert, make_pose, quat_wxyz_from_matrix, rpy_to_matrix
 
 _TOP_KEYS = {
     "name", "description", "mjcf", "urdf", "base_body", "gcp_site", "tcp_site", "approach_axis",
@@ -85,13 +89,22 @@ _COLLISION_GROUPS = {"actors", "static"}
 
 @dataclass(frozen=True)
 class JointSpec:
-    """One actuated joint: `range` in rad (hinge) or m (slide), `direction` ±1, `step` per iteration."""
+    """One actuated joint: `range` in rad (hinge) or m (slide), `direction` ±1, `step` per iteration,
+    `open` its value in the open hand (rad or m): 0, or the limit nearest 0 when the range excludes 0
+    (`open_value`)."""
 
     name: str
     kind: str  # "hinge" or "slide"
     range: tuple[float, float]
     direction: int
     step: float
+    open: float = 0.0
+
+
+def open_value(lo: float, hi: float) -> float:
+    """A joint's value in the open hand: 0 if `[lo, hi]` holds it, else the limit nearest 0 (an
+    Allegro-style thumb rotation with range [0.263, 1.396] opens at 0.263)."""
+    return float(min(max(0.0, lo), hi))
 
 
 @dataclass(frozen=True)
@@ -108,27 +121,6 @@ class Preshape:
     name: str
     joints: dict[str, float]
     tcp_site: str | None = None
-
-
-@dataclass(frozen=True)
-class CouplingSpec:
-    """A joint that follows another: `y = y0 + sum_k polycoef[k]·(x - x0)^k`, clamped to `range`.
-
-    `joint` (follower) and `driver` are joint names (the driver is an actor joint or an earlier
-    coupling's joint); `y0`, `x0` their reference values (MuJoCo's qpos0); `range` the follower's
-    limits (rad or m); `root` the actor joint at the start of the chain; `gain` a bound on
-    |dy/d root| over the driver's range (chained through earlier couplings), for the closing engine's
-    distance bounds; `origin` where it was declared (for messages)."""
-
-    joint: str
-    driver: str
-    polycoef: tuple[float, float, float, float, float]
-    y0: float
-    x0: float
-    range: tuple[float, float]
-    root: str
-    gain: float
-    origin: str
 
 
 @dataclass(frozen=True)
@@ -174,12 +166,18 @@ class HandSpec:
         return tuple(j.name for j in self.joints)
 
     @property
+    def open_q(self) -> np.ndarray:
+        """`(n_joints,) float64`, rad or m, `hand.joints` order: the open hand (`JointSpec.open`)."""
+        return np.array([j.open for j in self.joints], dtype=np.float64)
+
+    @property
     def links(self) -> tuple[str, ...]:
         return self.static_links + tuple(link for a in self.actors for link in a.links)
 
     def preshape_vector(self, preshape: str | None) -> np.ndarray:
-        """Joint values `(n_joints,) float64` of a preshape (None: all zero, the open hand)."""
-        q = np.zeros(len(self.joints))
+        """Joint values `(n_joints,) float64`, rad or m, `hand.joints` order, of a preshape (None: the
+        open hand, `open_q`); joints the preshape does not list keep their open value."""
+        q = self.open_q
         if preshape is None:
             return q
         if preshape not in self.preshapes:
@@ -204,7 +202,7 @@ class HandSpec:
         return _compile(self.mjcf_xml(), self.source_file)
 
     def site_pose_in_base(self, site: str) -> np.ndarray:
-        """`(4, 4)` pose of `site` in the base body's frame at the open configuration (q = 0)."""
+        """`(4, 4)` pose of `site` in the base body's frame at the open configuration (`open_q`)."""
         return _site_in_base(self, site)
 
     def base_in_model(self) -> np.ndarray:
@@ -228,9 +226,13 @@ def _file_mtime(path: Path) -> int:
 
 @functools.lru_cache(maxsize=32)
 def _mjcf_text(source_file: Path, kind: str, extra_sites: tuple, _mtime_ns: int = 0) -> str:
-    if kind == "urdf":
-        from graspbench.hands.urdf import urdf_to_mjcf
+    return read_model_text(source_file, kind, extra_sites)
 
+
+def read_model_text(source_file: Path, kind: str, extra_sites: tuple) -> str:
+    """The MJCF text of `source_file` ("mjcf" as is, "urdf" converted) with `extra_sites` (sorted
+    `(name, SiteSpec)` pairs) added, read from disk now (no cache)."""
+    if kind == "urdf":
         xml = urdf_to_mjcf(source_file)
     else:
         xml = source_file.read_text()
@@ -241,10 +243,6 @@ def _mjcf_text(source_file: Path, kind: str, extra_sites: tuple, _mtime_ns: int 
 
 def _add_sites(xml: str, source_file: Path, sites: dict[str, SiteSpec]) -> str:
     """Add the manifest's `[sites.*]` to the MJCF text (plain XML edit, so the file stays readable)."""
-    import xml.etree.ElementTree as ET
-
-    from graspbench.transforms import quat_wxyz_from_matrix, rpy_to_matrix
-
     root = ET.fromstring(xml)
     bodies = {b.get("name"): b for b in root.iter("body")}
     for name, s in sites.items():
@@ -269,9 +267,12 @@ def _compile(xml: str, source_file: Path) -> mujoco.MjModel:
 
 
 def _open_kinematics(hand: HandSpec):
-    """The compiled hand at q = 0 (couplings applied: a follower may be non-zero there)."""
+    """The compiled hand at the open configuration (`open_q`; couplings applied: a follower may be
+    non-zero there)."""
     m = hand.compile()
     d = mujoco.MjData(m)
+    for j in hand.joints:
+        d.qpos[m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, j.name)]] = j.open
     for c in hand.couplings:
         x = d.qpos[m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, c.driver)]]
         d.qpos[m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, c.joint)]] = follow_value(c, float(x))
@@ -280,8 +281,6 @@ def _open_kinematics(hand: HandSpec):
 
 
 def _site_in_model(hand: HandSpec, site: str) -> np.ndarray:
-    from graspbench.transforms import make_pose
-
     m, d = _open_kinematics(hand)
     sid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, site)
     if sid < 0:
@@ -290,25 +289,13 @@ def _site_in_model(hand: HandSpec, site: str) -> np.ndarray:
 
 
 def _body_in_model(hand: HandSpec, body: str) -> np.ndarray:
-    from graspbench.transforms import make_pose
-
     m, d = _open_kinematics(hand)
     bid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, body)
     return make_pose(d.xmat[bid].reshape(3, 3).copy(), d.xpos[bid].copy())
 
 
 def _site_in_base(hand: HandSpec, site: str) -> np.ndarray:
-    from graspbench.transforms import invert
-
     return invert(_body_in_model(hand, hand.base_body)) @ _site_in_model(hand, site)
-
-
-def follow_value(c: CouplingSpec, x: float) -> float:
-    """The follower's value for driver value `x` (Python; the scenes use `graspbench.sim.couplings`)."""
-    from graspbench.hands.couplings import follow
-
-    a = c.polycoef
-    return float(follow(a[0], a[1], a[2], a[3], a[4], c.y0, c.x0, c.range[0], c.range[1], float(x)))
 
 
 def hand_folder(name_or_path: str | Path) -> Path:
@@ -429,10 +416,16 @@ def _load_hand_cached(manifest: Path, _stamp: tuple) -> HandSpec:
                 raise err(f"{where}.step", f"{step!r} must be positive")
             lo, hi = (float(v) for v in model.jnt_range[jid])
             kind_j = "hinge" if jtype == int(mujoco.mjtJoint.mjJNT_HINGE) else "slide"
-            jspecs.append(JointSpec(jname, kind_j, (lo, hi), int(direction), float(step)))
+            q_open = open_value(lo, hi)
+            if (q_open == lo and direction < 0) or (q_open == hi and direction > 0):
+                at = "lower" if q_open == lo else "upper"
+                excl = "" if lo <= 0 <= hi else ", the limit nearest 0, as the range excludes 0"
+                raise err(f"{where}.directions", f"joint {jname!r} (range [{lo:g}, {hi:g}]) opens at its {at} "
+                                                 f"limit {q_open:g}{excl}, and direction {direction:+d} closes "
+                                                 "out of the range: the joint would never move; flip its "
+                                                 "direction (see docs/hands.md, 'The open hand')")
+            jspecs.append(JointSpec(jname, kind_j, (lo, hi), int(direction), float(step), q_open))
         actors.append(ActorSpec(str(a["name"]), tuple(jspecs), ()))
-
-    from graspbench.hands.couplings import read_couplings
 
     raw_couplings = raw.get("couplings", [])
     if not isinstance(raw_couplings, list):
@@ -453,6 +446,7 @@ def _load_hand_cached(manifest: Path, _stamp: tuple) -> HandSpec:
             owners[link] = a.name
     actor_links = set(owners)
     check_closed_chains(model, seen | {c.joint for c in couplings}, source_file.name, err)
+    check_held_joints(model, seen | {c.joint for c in couplings}, source_file.name, err)
     check_collision_bodies(model, static, actor_links, couplings, sorted(seen), source_file.name, err)
     visual_groups = _visual_groups(model, raw, err)
     collides: dict[str, frozenset[str]] = {link: frozenset(_COLLISION_GROUPS) for link in actor_links}

@@ -3,11 +3,16 @@
 Supported: revolute, prismatic, continuous (as unlimited hinge) and fixed joints; box, cylinder, sphere
 and mesh collision geometry (the collision elements are the geometry; visual elements are ignored, as
 the hand's collision shapes are drawn). The URDF's root link becomes the MJCF's root body, so the hand
-manifest's `base_body` is the root link's name.
+manifest's `base_body` is the root link's name. A `<mimic joint multiplier offset>` becomes an
+`<equality joint>`, hence a coupling (the mimicking joint follows its leader; docs/hands.md). Mesh files
+keep the URDF's relative paths (the model directory is the URDF's folder), so the converted text, and
+the hand's content hash, do not depend on where the folder lies.
 """
 
 from __future__ import annotations
 
+import os
+import posixpath
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
@@ -19,6 +24,32 @@ from graspbench.transforms import quat_wxyz_from_matrix
 
 def _fmt(v) -> str:
     return " ".join(f"{round(float(x), 9):.9g}" for x in np.atleast_1d(v))
+
+
+def _mesh_path(filename: str) -> str:
+    """The mesh path as the MJCF names it: the URDF's own (relative to the URDF's folder, which is the
+    model directory the MJCF is compiled with), normalised with forward slashes. Never made absolute:
+    the converted text is part of the hand's content hash, which must not depend on where the
+    checkout lies."""
+    return posixpath.normpath(str(filename).replace(os.sep, "/"))
+
+
+def _mimic_equality(path: Path, joint, joints: dict) -> ET.Element:
+    """`<mimic joint=L multiplier=m offset=o>` on joint J (q_J = m·q_L + o) as MuJoCo's
+    `<equality><joint joint1=J joint2=L polycoef="o m 0 0 0">` (both reference values are 0 in the
+    converted model), which `graspbench.hands.couplings.read_couplings` makes a coupling: J follows L."""
+    mimic = joint.mimic
+    leader = joints.get(mimic.joint)
+    where = f"{path}: joint {joint.name!r}: <mimic joint={mimic.joint!r}>"
+    if leader is None:
+        raise SpecError(f"{where}: no such joint (joints: {sorted(joints)})")
+    for j in (joint, leader):
+        if j.type not in ("revolute", "prismatic", "continuous"):
+            raise SpecError(f"{where}: joint {j.name!r} is {j.type!r}; a mimic couples two moving joints")
+    m = 1.0 if mimic.multiplier is None else float(mimic.multiplier)
+    o = 0.0 if mimic.offset is None else float(mimic.offset)
+    return ET.Element("joint", name=f"mimic_{joint.name}", joint1=joint.name, joint2=leader.name,
+                      polycoef=_fmt([o, m, 0.0, 0.0, 0.0]))
 
 
 def urdf_to_mjcf(path: str | Path) -> str:
@@ -68,11 +99,11 @@ def urdf_to_mjcf(path: str | Path) -> str:
             elif g.sphere is not None:
                 attrs.update(type="sphere", size=_fmt([g.sphere.radius]))
             elif g.mesh is not None:
-                mesh_file = (path.parent / g.mesh.filename).resolve()
-                if not mesh_file.is_file():
+                if not (path.parent / g.mesh.filename).is_file():
                     raise SpecError(f"{path}: link {link.name!r}: mesh file {g.mesh.filename!r} not found")
                 scale = g.mesh.scale if g.mesh.scale is not None else [1, 1, 1]
-                ET.SubElement(asset, "mesh", name=attrs["name"], file=str(mesh_file), scale=_fmt(np.broadcast_to(scale, 3)))
+                ET.SubElement(asset, "mesh", name=attrs["name"], file=_mesh_path(g.mesh.filename),
+                              scale=_fmt(np.broadcast_to(scale, 3)))
                 attrs.update(type="mesh", mesh=attrs["name"])
             else:
                 raise SpecError(f"{path}: link {link.name!r}: unsupported collision geometry")
@@ -107,6 +138,11 @@ def urdf_to_mjcf(path: str | Path) -> str:
             add_link(body, j.child, j.origin if j.origin is not None else np.eye(4), j)
 
     add_link(world, roots[0])
+    mimics = [j for j in urdf.joints if j.mimic is not None]
+    if mimics:
+        equality = ET.SubElement(root, "equality")
+        for j in mimics:
+            equality.append(_mimic_equality(path, j, {jj.name: jj for jj in urdf.joints}))
     tree = ET.ElementTree(root)
     ET.indent(tree, space="  ")
     return ET.tostring(root, encoding="unicode") + "\n"

@@ -5,6 +5,8 @@ the bodies, geoms or joints at fault (called by `graspbench.hands.spec.load_hand
 - no collision geometry directly in `<worldbody>`;
 - every body with collision geometry is a static link or moved by an actor (or a coupled joint), and
   no static link is moved;
+- a joint that nothing moves while closing holds its reference value (MuJoCo's qpos0: the MJCF's
+  `ref`, 0 by default), which must lie in its range;
 - every `<connect>`/`<weld>` equality that closes a chain through moving joints has all of them
   driven or coupled.
 
@@ -105,3 +107,23 @@ def check_closed_chains(model, moving: set[str], where: str, err) -> None:
                                        f"body2={mujoco.mj_id2name(model, B, b2)!r}> closes a chain through "
                                        f"joints {free} that neither an actor nor a coupling moves: declare "
                                        "them under [[couplings]] (see docs/hands.md)")
+
+
+def check_held_joints(model, moving: set[str], where: str, err) -> None:
+    """A limited joint that neither an actor nor a coupling moves holds its reference value qpos0 while
+    closing; one outside the joint's range would put its links where the model says they cannot be."""
+    J = mujoco.mjtObj.mjOBJ_JOINT
+    for j in range(model.njnt):
+        name = mujoco.mj_id2name(model, J, j)
+        if name in moving or not model.jnt_limited[j]:
+            continue
+        if int(model.jnt_type[j]) not in (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE)):
+            continue
+        lo, hi = (float(v) for v in model.jnt_range[j])
+        q0 = float(model.qpos0[model.jnt_qposadr[j]])
+        if not lo <= q0 <= hi:
+            body = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, int(model.jnt_bodyid[j]))
+            raise err(where, f"joint {name!r} of body {body!r} is moved by no actor or coupling, so it holds "
+                             f"its reference value {q0:g}, outside its range [{lo:g}, {hi:g}]: drive it in an "
+                             "actor (it then opens at the limit nearest 0), couple it, or give it a `ref` in "
+                             "its range")

@@ -370,7 +370,7 @@ class ClosingEngine:
         scene = self.scene
         m, d = scene.model, scene.data
         roots = self.root_poses(T_obj_gcp) if roots is None else np.ascontiguousarray(roots, dtype=np.float64).reshape(-1, 7)
-        q0 = np.zeros(self._nJ) if q0 is None else np.ascontiguousarray(q0, dtype=np.float64)
+        q0 = scene.hand.open_q if q0 is None else np.ascontiguousarray(q0, dtype=np.float64)
         N, nL = len(roots), len(self.links)
         out = BatchClosing(
             q=np.zeros((N, self._nJ)), initial_collision=np.zeros(N, bool),

@@ -106,7 +106,7 @@ class HandScene:
             raise SimulationError(f"scene with hand {hand.name!r} does not compile: {exc}") from exc
         self.data = mujoco.MjData(self.model)
         self._index()
-        self.set_joints(np.zeros(len(hand.joints)))
+        self.set_joints(hand.open_q)
         self.set_gcp_pose(np.eye(4))
 
     # ------------------------------------------------------------------ composition
