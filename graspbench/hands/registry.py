@@ -11,7 +11,9 @@ broken neighbour cannot stop them either.
 Content hash: everything a grasp database, a dataset or an evaluation of a hand depends on —
 `hand.toml`, the model text (for a URDF: the URDF and its conversion, with the manifest's extra sites)
 and every file the compiled model reads (meshes, textures, height fields, as `dm_control.mjcf` collects
-them, and `<include>`d MJCF files). Files are read afresh (no in-process cache), so an edit in this
+them, and `<include>`d MJCF files), by content and by names relative to the hand folder — never an
+absolute path, so the hash is the same wherever the checkout lies (a URDF's meshes keep their relative
+paths in the converted text, `graspbench.hands.urdf`). Files are read afresh (no in-process cache), so an edit in this
 process changes the hash. A hand whose model reads no files hashes exactly as before this module
 existed (MJCF text, then manifest), so databases planned earlier for such a hand stay valid.
 """

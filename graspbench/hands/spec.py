@@ -416,15 +416,7 @@ def _load_hand_cached(manifest: Path, _stamp: tuple) -> HandSpec:
                 raise err(f"{where}.step", f"{step!r} must be positive")
             lo, hi = (float(v) for v in model.jnt_range[jid])
             kind_j = "hinge" if jtype == int(mujoco.mjtJoint.mjJNT_HINGE) else "slide"
-            q_open = open_value(lo, hi)
-            if (q_open == lo and direction < 0) or (q_open == hi and direction > 0):
-                at = "lower" if q_open == lo else "upper"
-                excl = "" if lo <= 0 <= hi else ", the limit nearest 0, as the range excludes 0"
-                raise err(f"{where}.directions", f"joint {jname!r} (range [{lo:g}, {hi:g}]) opens at its {at} "
-                                                 f"limit {q_open:g}{excl}, and direction {direction:+d} closes "
-                                                 "out of the range: the joint would never move; flip its "
-                                                 "direction (see docs/hands.md, 'The open hand')")
-            jspecs.append(JointSpec(jname, kind_j, (lo, hi), int(direction), float(step), q_open))
+            jspecs.append(JointSpec(jname, kind_j, (lo, hi), int(direction), float(step), open_value(lo, hi)))
         actors.append(ActorSpec(str(a["name"]), tuple(jspecs), ()))
 
     raw_couplings = raw.get("couplings", [])
@@ -435,6 +427,8 @@ def _load_hand_cached(manifest: Path, _stamp: tuple) -> HandSpec:
         raise err("uncouple", "must be a list of joint names")
     couplings = read_couplings(model, raw_couplings, sorted(seen), source_file.name, err, tuple(uncouple))
     check_joint_types(model, source_file.name, err)
+    for i, a in enumerate(actors):
+        _check_opens_inside(a, f"actors[{i}].directions", err)
     jid = lambda n: mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, n)  # noqa: E731
     actors = [ActorSpec(a.name, a.joints, _moved_links(model, [jid(j.name) for j in a.joints] + [
         jid(c.joint) for c in couplings if c.root in {j.name for j in a.joints}])) for a in actors]
@@ -488,6 +482,19 @@ def _load_hand_cached(manifest: Path, _stamp: tuple) -> HandSpec:
         visual_groups=visual_groups,
         view_direction=_vec3(raw, "view_direction", err) or DEFAULT_VIEW,
     )
+
+
+def _check_opens_inside(actor: ActorSpec, entry: str, err) -> None:
+    """Each joint of `actor` can close from the open hand: one that opens at a limit (0 at an end of its
+    range, or the limit nearest 0 of a range that excludes 0) must not close past that limit."""
+    for j in actor.joints:
+        lo, hi = j.range
+        if (j.open == lo and j.direction < 0) or (j.open == hi and j.direction > 0):
+            at = "lower" if j.open == lo else "upper"
+            excl = "" if lo <= 0 <= hi else ", the limit nearest 0, as the range excludes 0"
+            raise err(entry, f"joint {j.name!r} (range [{lo:g}, {hi:g}]) opens at its {at} limit {j.open:g}{excl}, "
+                             f"and direction {j.direction:+d} closes out of the range: the joint would never "
+                             "move; flip its direction (see docs/hands.md, 'The open hand')")
 
 
 def _min_quality(raw: dict, err) -> float | None:
