@@ -27,6 +27,8 @@ from graspbench.transforms import make_pose
 MULTIPLIER, OFFSET = 0.5, 0.05  # the outer joint: q_dist = 0.5·q_prox + 0.05 (rad)
 BALL_RADIUS = 0.015  # m
 BALL_IN_BASE = (0.0, 0.0, 0.08)  # m, base frame: between the fingers, level with the outer links
+# the compiled `follow` evaluates y0 + (c0 + dx·(c1 + ...)) with y0 = x0 = 0, the test m·q + o: rounding only
+_FOLLOW_TOL = 1e-12  # rad
 
 
 def _link(name: str, mesh: str | None) -> str:
@@ -125,7 +127,7 @@ def test_mimic_becomes_a_coupling(tmp_path):
     c = by_joint["left_dist_joint"]
     assert c.driver == "left_prox_joint" and c.root == "left_prox_joint"
     assert c.polycoef == (OFFSET, MULTIPLIER, 0.0, 0.0, 0.0) and "mimic_left_dist_joint" in c.origin
-    assert follow_value(c, 0.4) == pytest.approx(MULTIPLIER * 0.4 + OFFSET, abs=1e-12)
+    assert follow_value(c, 0.4) == pytest.approx(MULTIPLIER * 0.4 + OFFSET, abs=_FOLLOW_TOL)
 
 
 def _ball_scene(hand):
@@ -159,7 +161,7 @@ def test_mimic_outer_links_follow_in_the_naive_loop_and_the_engine(tmp_path):
     assert naive.q.min() > 0.1, naive.q  # the fingers closed onto the ball
     outer = _outer_values(scene, hand, naive.q)
     for side, q_prox in zip(("left", "right"), naive.q):
-        assert outer[f"{side}_dist_joint"] == pytest.approx(MULTIPLIER * q_prox + OFFSET, abs=1e-12)
+        assert outer[f"{side}_dist_joint"] == pytest.approx(MULTIPLIER * q_prox + OFFSET, abs=_FOLLOW_TOL)
     # the outer links do the holding: they are what touches the ball
     assert {"left_dist", "right_dist"} <= naive.touching_links, naive.touching_links
 

@@ -51,7 +51,11 @@ Schema (all lengths in m, angles in rad)::
 Couplings are also read from the MJCF: `<equality><joint joint1 joint2 polycoef>` (joint1 follows
 joint2) and actuated fixed tendons whose other joints no actor drives (each follows the actor joint
 with the tendon's coefficient ratio, an equal share of the tendon length). A coupled joint takes its
-value from its driver, clamped to its own range, whenever the driver moves. See docs/hands.md.
+value from its driver, clamped to its own range, whenever the driver moves (a URDF's `<mimic>` is one).
+
+The open hand (`HandSpec.open_q`): each actor joint at 0, or at the limit nearest 0 when its range
+excludes 0; a joint that would close out of its range from there is a `SpecError` at load, as is a
+joint nothing moves whose reference value lies outside its range. See docs/hands.md.
 """
 
 from __future__ import annotations
