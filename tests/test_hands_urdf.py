@@ -166,6 +166,32 @@ def test_mimic_outer_links_follow_in_the_naive_loop_and_the_engine(tmp_path):
     assert {"left_dist", "right_dist"} <= naive.touching_links, naive.touching_links
 
 
+def test_mimic_gripper_engine_equals_the_naive_loop_over_displaced_balls(tmp_path):
+    """20 ball placements (seed 7): shifted up to 15 mm and turned about the base's z, the engine's
+    batch against the reference, closing by closing (joints exact: one compiled `follow`)."""
+    hand = load_hand(write_gripper(tmp_path / "mimic_gripper"))
+    scene = _ball_scene(hand)
+    eng = ClosingEngine.of(scene)
+    rng = np.random.default_rng(7)
+    roots, naive = [], []
+    for _ in range(20):
+        angle = rng.uniform(-np.pi, np.pi)
+        R = np.array([[np.cos(angle), -np.sin(angle), 0.0], [np.sin(angle), np.cos(angle), 0.0], [0.0, 0.0, 1.0]])
+        scene.set_base_pose(make_pose(R, -(R @ np.array(BALL_IN_BASE)) + rng.uniform(-0.015, 0.015, 3)))
+        a = scene.root_qadr
+        roots.append(scene.data.qpos[a:a + 7].copy())
+        naive.append(close_hand(scene, method="naive"))
+    batch = eng.close(roots=np.array(roots))
+    moved = 0
+    for i, ref in enumerate(naive):
+        got = eng.result(batch, i)
+        assert got.initial_collision == ref.initial_collision, i
+        np.testing.assert_array_equal(got.q, ref.q, err_msg=f"placement {i}")
+        assert got.touching_links == ref.touching_links, f"placement {i}: {got.touching_links ^ ref.touching_links}"
+        moved += bool(not ref.initial_collision and ref.q.max() > 0.1)
+    assert moved >= 10, moved  # most placements close the fingers (the comparison is not of idle hands)
+
+
 def test_without_mimic_the_outer_joints_stay_open(tmp_path):
     """The control: the same gripper without <mimic> has no couplings (its outer joints stay at 0)."""
     hand = load_hand(write_gripper(tmp_path / "plain_gripper", mimic=False))
