@@ -490,7 +490,7 @@ CODE_MODULES = ("views.py", "render.py", "transforms.py", "evaluation.py", "exec
 CHUNK_FUNCTIONS = ("view_rng", "robustness_seed", "ObjectEvaluator", "empty_protocol_scores", "wants_z_compensation", "z_target",
                    "run_method", "evaluate_chunk")
 #: The DCNN's inference code (graspbench.methods.dcnn loads it), hashed with its method.
-DCNN_MODULES = ("model/config.py", "model/dcnn.py", "model/infer.py", "model/checkpoint.py")
+DCNN_MODULES = ("model/config.py", "model/dcnn.py", "model/infer.py", "model/checkpoint.py", "model/hypotheses.py")
 
 
 def _read_source(path: Path) -> bytes:
@@ -507,7 +507,9 @@ def code_version(method=None) -> str:
 
     pkg = Path(__file__).resolve().parent
     files: list[Path] = []
-    for pattern in CODE_MODULES + (DCNN_MODULES if method is not None and hasattr(method, "predictor") else ()):
+    # a method may name further modules its predictions depend on (`code_modules`, package-relative)
+    extra = tuple(getattr(method, "code_modules", ())) if method is not None else ()
+    for pattern in CODE_MODULES + (DCNN_MODULES if method is not None and hasattr(method, "predictor") else ()) + extra:
         files += sorted(pkg.glob(pattern))
     for cls in type(method).__mro__ if method is not None else ():
         if cls.__module__ in ("builtins", "abc"):

@@ -32,13 +32,16 @@ def register(sub: argparse._SubParsersAction) -> None:
     src.add_argument("--synthetic", type=int, metavar="N",
                      help="SMOKE TEST ONLY: train on N generated toy images (one elliptical dome each; not the "
                           "paper's data) held in memory")
-    p.add_argument("--config", choices=["paper", "cpu", "mh", "tiny", "tiny-mh"], default=None,
+    p.add_argument("--config", choices=["paper", "cpu", "mh", "scorer", "tiny", "tiny-mh"], default=None,
                    help="preset (default: the task's [model] preset, else cpu): paper = the paper's network "
                         "(61.6 M parameters, batch 128, for a GPU); cpu = reduced for 2 CPU cores; mh = the "
-                        "multi-hypothesis DCNN (method dcnn-mh, ~1 h on 2 cores); tiny, tiny-mh = tests")
+                        "multi-hypothesis DCNN (method dcnn-mh, ~30 min on 2 cores); scorer = the learned grasp scorer (method "
+                        "dcnn-score: labels its candidates on the training objects, ~15 min, then trains, ~5 min); "
+                        "tiny, tiny-mh = tests")
     p.add_argument("--steps", type=int, default=None, metavar="N", help="total training steps (overrides the preset)")
     p.add_argument("--workdir", default=None, metavar="DIR", help="model folder (default data/models/<task>-<config>)")
     p.add_argument("--resume", action="store_true", help="continue from the latest checkpoint in the workdir")
+    p.add_argument("--workers", type=int, default=2, metavar="N", help="--config scorer: processes labelling candidates")
     p.add_argument("--bf16", action="store_true", help="bfloat16 compute (model.dtype; for GPUs)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a config field, e.g. --set train.learning_rate=3e-4 --set loss.variant=geodesic "
@@ -111,11 +114,45 @@ class _Progress:
             self.line.final(f"  {p.message}")
 
 
+def _train_scorer(args: argparse.Namespace) -> int:
+    """`train --task T --config scorer`: the scorer's labelled candidates (cached), then the scorer."""
+    from graspbench import scorer_dataset
+    from graspbench.cli.progress import duration
+    from graspbench.model.scorer import ScorerConfig, train
+    from graspbench.paths import data_dir
+    from graspbench.tasks import load_task
+
+    task = load_task(args.task, getattr(args, "hand", None))
+    say = lambda m: print(m, file=sys.stderr, flush=True)  # noqa: E731
+    data = scorer_dataset.build(task, workers=args.workers, progress=say)
+    say(f"scorer data: {data}")
+    cfg = ScorerConfig()
+    sets = _parse_sets(args.set)
+    if sets:
+        cfg = ScorerConfig.from_dict({**cfg.to_dict(), **{k.removeprefix("scorer."): v for k, v in sets.items()}})
+    workdir = Path(args.workdir) if args.workdir else data_dir() / "models" / f"{task.name}-score"
+    final = train(cfg, data, workdir, resume=args.resume, progress=say,
+                  info={"task": task.name, "task_hash": task.hash, "hand": task.config["hand"]})
+    v = final["val"]
+    if v:
+        print(f"validation (unseen objects): top-scored candidate {100 * v['picked']:.1f} % of displaced copies in force "
+              f"closure, mean candidate {100 * v['mean_candidate']:.1f} %, best candidate {100 * v['best_candidate']:.1f} %")
+    print(f"{duration(final['seconds'])} of training")
+    print(workdir)
+    return 0
+
+
 def _train(args: argparse.Namespace) -> int:
     from graspbench.model.config import get_config
     from graspbench.model.train import ArraySource, synthetic_arrays, train_and_evaluate
     from graspbench.paths import data_dir
 
+    if args.config == "scorer":
+        if not args.task:
+            from graspbench.model.config import ConfigError
+
+            raise ConfigError("--config scorer needs --task (its labels come from the task's training objects)")
+        return _train_scorer(args)
     camera = None
     info: dict = {}
     if args.task:

@@ -3,6 +3,8 @@
     dcnn                 the task's DCNN checkpoint ([evaluation] checkpoint, default "<task>-cpu",
                          looked up in data/models then assets/models)
     dcnn-mh              the multi-hypothesis DCNN ("<task>-mh", then "table1-mh": graspbench.model.hypotheses)
+    dcnn-score           grasp candidates ranked by the learned scorer ("<task>-score", then "table1-score":
+                         graspbench.methods.scorer)
     dcnn:NAME_OR_PATH    a given checkpoint folder (either head)
     oracle | centroid | random
     package.module:Class a user's method: `Class(task=task)` if it takes `task`, else `Class()`
@@ -19,7 +21,7 @@ import re
 from graspbench.errors import GraspbenchError
 from graspbench.methods.base import GraspMethod
 
-BUILTIN = ("dcnn", "dcnn-mh", "oracle", "centroid", "random")
+BUILTIN = ("dcnn", "dcnn-mh", "dcnn-score", "oracle", "centroid", "random")
 
 
 class MethodError(GraspbenchError, ValueError):
@@ -109,6 +111,28 @@ def dcnn_checkpoint(task, preset: str = "cpu") -> str:
                       f"train --task {task.name}) or set [evaluation] checkpoint in {task.path}")
 
 
+def scorer_folder(task):
+    """The scorer model folder for a task: "<task>-score", "table1@<hand>-score", then "table1-score" (the
+    shipped ARMAR-III one) under data/models, then assets/models, trained for the task's hand; a
+    MethodError naming what was looked for and the command that trains one."""
+    import json
+
+    from graspbench import paths
+
+    hand = task.config["hand"]
+    names = [f"{task.name}-score", f"table1@{hand}-score"] + (["table1-score"] if hand == "armar3_right" else [])
+    for name in dict.fromkeys(names):
+        for root in (paths.data_dir() / "models", paths.assets_dir() / "models"):
+            f = root / name / "scorer.json"
+            if f.is_file():
+                trained_for = json.loads(f.read_text()).get("hand")
+                if trained_for in (None, hand):
+                    return f.parent
+    raise MethodError(f"dcnn-score: no scorer trained for hand {hand!r} (looked for {', '.join(names)} in data/models "
+                      f"and assets/models); train one: python -m graspbench train --task table1 --config scorer"
+                      + ("" if hand == "armar3_right" else f" --hand {hand}"))
+
+
 def load_method(spec: str, task) -> GraspMethod:
     """The method named by `spec` (see the module docstring), configured for `task`."""
     from graspbench.methods import baselines
@@ -128,6 +152,10 @@ def load_method(spec: str, task) -> GraspMethod:
             raise MethodError(f"dcnn-mh: checkpoint {ckpt!r} has the single-pose head "
                               f"({m.predictor.cfg.model.head!r}); train one with --config mh")
         return m
+    if spec == "dcnn-score":
+        from graspbench.methods.scorer import ScorerMethod
+
+        return ScorerMethod.for_task(task, scorer_folder(task))
     if spec == "oracle":
         return baselines.OracleMethod.for_task(task)
     if spec == "centroid":
