@@ -56,7 +56,8 @@ Open sections — tables this module passes through unchecked, validated by the 
 `OPEN_SECTIONS` = model, evaluation, execution. Any other unknown section or key is an error naming
 the file. One key of an open section is checked here, because a mistake in it should stop a run before
 any stage: `[evaluation] protocols` (a list of quality-protocol preset names, `graspbench.quality.
-parse_protocol_names`; "hand" names the hand's own protocol).
+parse_protocol_names`; "hand" names the hand's own protocol), and `[evaluation.hold]` (the dynamic
+hold test's constants, `graspbench.physics.hold.HoldConfig`: unknown keys and bad values are named).
 
 Another hand: `load_task("NAME@HAND")` (or `task.with_hand(HAND)`, what `--hand HAND` does) is task
 NAME with `hand = HAND`; its name is "NAME@HAND" — unless HAND is the file's own hand, then it is
@@ -438,6 +439,13 @@ def parse_config(raw: dict[str, Any], path: Path | str) -> dict[str, Any]:
         try:
             parse_protocol_names(config["evaluation"]["protocols"], f"{where} [evaluation] protocols")
         except ValueError as exc:
+            raise TaskError(str(exc)) from None
+    if "hold" in config["evaluation"]:
+        from graspbench.physics.hold import HoldConfig, HoldError
+
+        try:
+            HoldConfig.from_section(config["evaluation"]["hold"], f"{where} [evaluation.hold]")
+        except HoldError as exc:
             raise TaskError(str(exc)) from None
     try:
         canonical_json(config)
