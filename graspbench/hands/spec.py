@@ -73,6 +73,7 @@ _TOP_KEYS = {
     "name", "description", "mjcf", "urdf", "base_body", "gcp_site", "tcp_site", "approach_axis",
     "static_links", "closing_step", "actors", "collision", "preshapes", "sites", "source", "license",
     "power_grasp_center", "protocol", "min_quality", "couplings", "uncouple", "visual_groups", "view_direction",
+    "hold",  # the dynamic hold test's servo gains, read by graspbench.physics.hold.hand_hold_gains
 }
 # `hands show`'s camera direction (base frame, from the ball towards the camera): azimuth -35°,
 # elevation -15° when the base frame is the world frame
