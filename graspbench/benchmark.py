@@ -41,10 +41,11 @@ import numpy as np
 from graspbench import paths
 from graspbench.errors import GraspbenchError
 from graspbench.io import LockedError, atomic_write_json, atomic_write_text, folder_lock
+from graspbench.physics.hold import HoldConfig, HoldError, HoldTester
 
 EVAL_STREAM = 1  # third spawn-key entry of the view streams (training samples use two-entry keys)
 ROBUST_STREAM = 2  # ... of the perturbation streams
-FORMAT_VERSION = 2  # 2: records carry "protocols" (every protocol's scores, both denominators)
+FORMAT_VERSION = 3  # 2: records carry "protocols" (every protocol's scores, both denominators); 3: the hold test
 # The protocols a task scores when its [evaluation] section names none, in order (the first is the headline).
 DEFAULT_PROTOCOLS = ("hand", "simox", "classical", "soft")
 
@@ -68,7 +69,9 @@ class EvaluationConfig:
     preshape:
     the hand preshape grasps are executed with (None = open hand, as the planner's grasps);
     checkpoint: the DCNN `dcnn` means (see graspbench.methods.registry); bootstrap: resamples of the
-    95% confidence intervals; examples: pictures per object in examples.png."""
+    95% confidence intervals; examples: pictures per object in examples.png; hold: the dynamic hold
+    test's constants (`[evaluation.hold]`, `graspbench.physics.hold.HoldConfig`), run on every valid
+    executed grasp unless `enabled = false`."""
 
     samples_per_object: int = 256
     perturbations: int = 300
@@ -79,6 +82,7 @@ class EvaluationConfig:
     checkpoint: str | None = None
     bootstrap: int = 1000
     examples: int = 1
+    hold: HoldConfig = field(default_factory=HoldConfig)
 
     @classmethod
     def from_section(cls, section: dict[str, Any] | None, where: str = "[evaluation]") -> EvaluationConfig:
@@ -97,6 +101,10 @@ class EvaluationConfig:
                 section["protocols"] = parse_protocol_names(section["protocols"], f"{where} protocols")
             except ValueError as exc:
                 raise EvaluationError(str(exc)) from None
+        try:
+            section["hold"] = HoldConfig.from_section(section.get("hold"), f"{where} hold")
+        except HoldError as exc:
+            raise EvaluationError(str(exc)) from None
         cfg = cls(**section)
         for key in ("samples_per_object", "chunk_size", "bootstrap"):
             if not (isinstance(getattr(cfg, key), int) and getattr(cfg, key) >= 1):
@@ -125,7 +133,8 @@ class EvaluationConfig:
         return replace(self, protocols=names)
 
     def to_dict(self) -> dict[str, Any]:
-        return {k: (list(v) if isinstance(v, tuple) else v) for k, v in self.__dict__.items()}
+        return {k: (v.to_dict() if isinstance(v, HoldConfig) else list(v) if isinstance(v, tuple) else v)
+                for k, v in self.__dict__.items()}
 
     @property
     def protocol(self) -> str:
@@ -181,6 +190,8 @@ class ObjectEvaluator:
         cfg = cfg.resolved(hand)
         self.cfg = cfg
         self.scorer = scorer_set_for(asset, cfg.quality_protocols())
+        # the dynamic hold test's scene (one per hand × object; each grasp resets its MjData)
+        self.hold = HoldTester(hand, asset.mjcf_model(), cfg.hold, kinematic=self.scene) if cfg.hold.enabled else None
 
     def close(self) -> None:
         self.renderer.close()
@@ -217,6 +228,7 @@ class ObjectEvaluator:
             "object_pixels": int((depth > 0).sum()), "perturbations": 0,
             # the headline (whose scores the flat keys hold) and every protocol's (JSON keeps no order)
             "protocol": self.cfg.protocol, "protocols": {p: empty_protocol_scores() for p in self.cfg.protocols},
+            **hold_fields(None),
         }
         if execution.avpp is not None:
             a = execution.avpp
@@ -238,6 +250,8 @@ class ObjectEvaluator:
                    q=[round(float(x), 6) for x in ev.closing.q],
                    quality=float(ev.simox_quality) if ev.force_closure else 0.0,
                    epsilon=float(ev.epsilon), reason=ev.reason)
+        if self.hold is not None:
+            rec.update(hold_fields(self.hold.test(T_obj_gcp, ev.closing.q)))
         if self.cfg.perturbations > 0 and ev.contacts:
             robs = evaluate_robustness_all(self.scene, self.scorer, T_obj_gcp, self.cfg.preshape,
                                            n=self.cfg.perturbations, seed=robustness_seed(self.cfg.seed, self.name, k),
@@ -255,6 +269,19 @@ class ObjectEvaluator:
             for v in per.values():  # no displaced copies: the rate is the nominal decision, either denominator
                 v.update(robustness=float(v["force_closure"]), robustness_valid=float(v["force_closure"]))
         return rec
+
+
+def hold_fields(result) -> dict[str, Any]:
+    """The record's hold-test fields of a `graspbench.physics.hold.HoldResult` (None: not tested —
+    an invalid or failed sample, or the test off): `held`, `hold_tested`, `hold_position` m,
+    `hold_angle` rad, `hold_direction` (the first direction that broke it, "settle", or None),
+    `hold_penetration` m, `hold_failure` (why the simulation diverged; "" if it ran)."""
+    if result is None:
+        return {"held": False, "hold_tested": False, "hold_position": None, "hold_angle": None,
+                "hold_direction": None, "hold_penetration": None, "hold_failure": ""}
+    return {"held": bool(result.held), "hold_tested": True, "hold_position": round(float(result.position), 6),
+            "hold_angle": round(float(result.angle), 6), "hold_direction": result.direction,
+            "hold_penetration": round(float(result.penetration), 7), "hold_failure": result.failure}
 
 
 def empty_protocol_scores() -> dict[str, Any]:
@@ -480,10 +507,10 @@ def method_fingerprint(method, objects=()) -> str:
 #: text is part of every evaluation key (`code_version`), with the scoring functions of this module
 #: (CHUNK_FUNCTIONS) and the source of the method's classes.
 CODE_MODULES = ("views.py", "render.py", "transforms.py", "evaluation.py", "execution.py", "planner.py",
-                "sim/*.py", "quality/*.py", "hands/*.py", "objects/asset.py",
+                "sim/*.py", "quality/*.py", "hands/*.py", "physics/hold.py", "objects/asset.py",
                 "objects/decompose.py", "objects/mesh.py", "objects/mjcf.py", "objects/procedural.py",
                 "objects/spec.py", "objects/ycb.py")
-CHUNK_FUNCTIONS = ("view_rng", "robustness_seed", "ObjectEvaluator", "empty_protocol_scores", "wants_z_compensation", "z_target",
+CHUNK_FUNCTIONS = ("view_rng", "robustness_seed", "ObjectEvaluator", "hold_fields", "empty_protocol_scores", "wants_z_compensation", "z_target",
                    "run_method", "evaluate_chunk")
 #: The DCNN's inference code (graspbench.methods.dcnn loads it), hashed with its method.
 DCNN_MODULES = ("model/config.py", "model/dcnn.py", "model/infer.py", "model/checkpoint.py")
@@ -536,12 +563,13 @@ def evaluation_key(task, method_spec: str, fingerprint: str, code: str | None = 
     from graspbench.tasks import canonical_json
 
     c = task.config
-    protocols = [p.to_dict() for p in EvaluationConfig.for_task(task).quality_protocols()]
+    ecfg = EvaluationConfig.for_task(task)
+    protocols = [p.to_dict() for p in ecfg.quality_protocols()]
     part = {"hand": c["hand"], "hand_hash": hand_hash_of(c["hand"]), "eval": c["objects"]["eval"], "camera": c["camera"], "dataset": c["dataset"],
             "planner": c["planner"], "evaluation": {k: v for k, v in (c.get("evaluation") or {}).items()
                                                     if k not in ("bootstrap", "examples", "chunk_size")},
             "execution": c.get("execution") or {}, "method": method_spec, "fingerprint": fingerprint,
-            "format": FORMAT_VERSION, "protocols": protocols, "code": code or code_version(),
+            "format": FORMAT_VERSION, "protocols": protocols, "hold": ecfg.hold.to_dict(), "code": code or code_version(),
             "objects": content_hashes(c["objects"]["eval"])}
     return hashlib.sha256(canonical_json(part).encode()).hexdigest()[:24]
 
@@ -717,6 +745,7 @@ def _evaluate_locked(task, method_spec, method, cfg, key, fp, folder, work, work
         "code_version": code_version(method),
         "samples_per_object": cfg.samples_per_object, "perturbations": cfg.perturbations, "seed": cfg.seed,
         "protocol": cfg.protocol, "protocols": [p.to_dict() for p in cfg.quality_protocols()],
+        "hold": cfg.hold.to_dict() | {"gains": _hold_gains(task) if cfg.hold.enabled else None},
         "execution": task.config.get("execution") or {},
         "z_compensation": {"on": wants_z_compensation(method, _exec_config(task)),
                            "target_m": z_target(method, _exec_config(task)),
@@ -735,6 +764,17 @@ def _evaluate_locked(task, method_spec, method, cfg, key, fp, folder, work, work
     }
     files = write_results_folder(folder, records, objects, cfg, meta, task)
     return EvalResult(folder, files.pop("_table"), files, state["new"], kept, time.perf_counter() - t0, meta)
+
+
+def _hold_gains(task) -> dict[str, Any]:
+    import warnings
+
+    from graspbench.hands import load_hand
+    from graspbench.physics.hold import hand_hold_gains
+
+    with warnings.catch_warnings():  # said by the workers already; the source is recorded here
+        warnings.simplefilter("ignore")
+        return hand_hold_gains(load_hand(task.config["hand"])).to_dict()
 
 
 def run_command(task, method_spec: str) -> str:
@@ -763,13 +803,19 @@ def _rel(p) -> str:
 
 def write_results_folder(folder: Path, records: list[dict], objects: list[str], cfg: EvaluationConfig, meta: dict,
                          task) -> dict[str, Any]:
-    """table1.md/.csv/.json, samples.csv, provenance.json and examples.png; then the leaderboard."""
+    """table1.md/.csv/.json, samples.csv, agreement.json/.md (with the hold test), provenance.json and
+    examples.png; then the leaderboard."""
     from graspbench import leaderboard, report
 
     table = report.aggregate(records, seed=cfg.seed, n_boot=cfg.bootstrap, objects=objects, protocols=cfg.protocols)
     title = f"Table I — task `{meta['task']}`, method `{meta['method']}`"
     files: dict[str, Any] = dict(report.write_table(folder, table, title=title, meta=meta))
     files["samples"] = write_samples_csv(folder / "samples.csv", records, cfg.protocols)
+    if cfg.hold.enabled:  # how well each analytic score predicts the hold test (graspbench.physics.agreement)
+        from graspbench.physics.agreement import write_agreement
+
+        files.update(write_agreement(folder, records, n_boot=cfg.bootstrap, seed=cfg.seed, hand=meta.get("hand"),
+                                     headline=cfg.protocol))
     atomic_write_json(folder / "provenance.json", meta)
     files["provenance"] = folder / "provenance.json"
     try:
@@ -790,7 +836,8 @@ def write_results_folder(folder: Path, records: list[dict], objects: list[str], 
 
 SAMPLE_COLUMNS = ("object", "sample_index", "status", "valid", "avpp_needed", "avpp_distance", "z_shift",
                   "force_closure", "robustness", "robustness_valid", "quality", "epsilon", "contacts", "perturbations",
-                  "perturbation_collisions", "object_pixels", "seconds", "reason")
+                  "perturbation_collisions", "object_pixels", "seconds", "reason", "held", "hold_tested",
+                  "hold_position", "hold_angle", "hold_direction", "hold_penetration", "hold_failure")
 # per protocol P, after SAMPLE_COLUMNS: P:force_closure, P:quality, P:robustness, P:robustness_valid, ...
 PROTOCOL_SAMPLE_COLUMNS = ("force_closure", "quality", "robustness", "robustness_valid", "perturbation_force_closure")
 

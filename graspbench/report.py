@@ -102,6 +102,9 @@ COLUMNS: tuple[Column, ...] = (
            "share of samples whose nominal (undisplaced) grasp has force closure (invalid = 0)"),
     Column("epsilon", "Classical ε", "epsilon", False, "epsilon",
            "mean classical Ferrari–Canny epsilon of the nominal grasp (0 when invalid or not force closure)"),
+    Column("hold", "Holds", "rate", False, "held",
+           "share of samples whose nominal grasp holds in MuJoCo's dynamic hold test (graspbench.physics.hold: "
+           "loads of k·m·g along ±x, ±y, ±z; invalid, untested or diverged = 0; docs/physics.md)"),
     Column("avpp_distance_mm", "AVPP distance", "mm", False, None,
            "mean distance AVPP moved the hand back, over the samples where it was needed"),
     Column("failures", "Failures", "count", False, None,
@@ -111,7 +114,8 @@ COLUMNS: tuple[Column, ...] = (
 METRICS: tuple[str, ...] = tuple(c.key for c in COLUMNS if c.source is not None)
 _SOURCE = {c.key: c.source for c in COLUMNS if c.source is not None}
 # Scores that are 0 by definition when the grasp is invalid or the sample failed.
-_ZERO_WHEN_INVALID = ("force_closure", "force_closure_valid", "quality", "nominal_force_closure", "epsilon")
+_ZERO_WHEN_INVALID = ("force_closure", "force_closure_valid", "quality", "nominal_force_closure", "epsilon",
+                      "hold")
 # Per quality protocol: (metric key, header, kind, the record's per-protocol field). A record's
 # "protocols" holds {name: {field: value}}; the aggregated table holds row["protocols"][name][key].
 PROTOCOL_METRICS: tuple[tuple[str, str, str, str], ...] = (
@@ -418,9 +422,11 @@ def markdown(table: dict, *, title: str, meta: dict) -> str:
     show_eps = "classical" not in names
     fc_mark = " †" if head_simox else ""
     header = (["Object", cols["valid"].header, "Average Force Closure, colliding copies = failures" + fc_mark,
-               "…, colliding copies left out" + fc_mark, cols["quality"].header, cols["avpp"].header, "Nominal FC"]
+               "…, colliding copies left out" + fc_mark, cols["quality"].header, cols["avpp"].header, "Nominal FC",
+               cols["hold"].header]
               + (["Classical ε"] if show_eps else []) + ["AVPP distance", "Failures"])
     with_paper = {"valid", "avpp"} | ({"force_closure", "quality"} if head_simox else set())
+    hold_run = bool((meta.get("hold") or {}).get("enabled", False))  # runs without the hold test: "–"
 
     def main_row(row: dict, p: dict, bold: bool) -> list[str]:
         name = f"**{row['object']}**" if bold else row["object"]
@@ -433,7 +439,7 @@ def markdown(table: dict, *, title: str, meta: dict) -> str:
                 cells.append(f"{ours} ({_fmt(kind, p[pk])})" if pk in p else f"{ours} (–)")
             else:
                 cells.append(ours)
-        cells += [_fmt("rate", row.get("nominal_force_closure"))] + (
+        cells += [_fmt("rate", row.get("nominal_force_closure")), _fmt("rate", row.get("hold")) if hold_run else "–"] + (
             [_fmt("epsilon", row.get("epsilon"))] if show_eps else []) + [
             _fmt("mm", row.get("avpp_distance_mm")), str(int(row.get("failures", 0)))]
         return [f"**{c}**" if bold and i else c for i, c in enumerate(cells)]

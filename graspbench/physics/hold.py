@@ -18,7 +18,8 @@ The test: `settle_steps` steps with no load (the grip builds up), then for each 
 +x, −x, +y, −y, +z, −z (object frame) a force `force_factor · m · g` on the object's centre of mass
 (`xfrc_applied`) for `steps` steps, each direction from the settled state. The grasp holds when the
 centre of mass moves less than `position_threshold` and the object turns less than `angle_threshold`
-from its initial pose in every direction (settling included). The test stops at the first direction
+from its settled pose (where the grip left it: the object may re-seat while the grip builds up,
+which is recorded, not judged) in every direction. The test stops at the first direction
 that breaks (its worst displacement is then the one that crossed a threshold). A simulation that
 diverges (non-finite state, MuJoCo's bad-acceleration warning, the object's kinetic energy above
 ½·m·`max_speed`²) is a recorded failure with its reason (`HoldResult.failure`), never an exception.
@@ -224,9 +225,10 @@ def hand_hold_gains(hand) -> HandHoldGains:
 @dataclass(frozen=True)
 class HoldResult:
     """One hold test. held: every direction stayed under both thresholds (and nothing diverged).
-    position: m, the largest centre-of-mass displacement seen; angle: rad, the largest rotation;
-    direction: the first direction that broke the grasp ("settle" if it broke before any load; None
-    if held or diverged); penetration: m ≥ 0, the deepest hand–object penetration at the start;
+    position: m, the largest centre-of-mass displacement under load, from the settled pose; angle:
+    rad, the largest rotation from it; direction: the first direction that broke the grasp (None if
+    held or diverged); settle_position m, settle_angle rad: how far the object moved while the grip
+    built up (the object re-seating in the hand; not a failure by itself); penetration: m ≥ 0, the deepest hand–object penetration at the start;
     failure: why the simulation is not trusted ("" if it ran normally); max_kinetic_energy: J, of
     the object; steps: steps simulated."""
 
@@ -239,11 +241,14 @@ class HoldResult:
     max_kinetic_energy: float = 0.0
     steps: int = 0
     per_direction: dict[str, list[float]] = field(default_factory=dict)
+    settle_position: float = 0.0
+    settle_angle: float = 0.0
 
     def to_dict(self) -> dict[str, Any]:
         return {"held": self.held, "position": self.position, "angle": self.angle, "direction": self.direction,
                 "penetration": self.penetration, "failure": self.failure,
-                "max_kinetic_energy": self.max_kinetic_energy, "steps": self.steps}
+                "max_kinetic_energy": self.max_kinetic_energy, "steps": self.steps,
+                "settle_position": self.settle_position, "settle_angle": self.settle_angle}
 
 
 # ---------------------------------------------------------------------- the tester
@@ -326,14 +331,25 @@ class HoldTester:
         oj = m.joint(self._obj_joint.full_identifier)
         self.obj_qadr = int(m.jnt_qposadr[oj.id])
         self.obj_dadr = int(m.jnt_dofadr[oj.id])
-        self.obj_body = int(m.jnt_bodyid[oj.id])
-        self.mass = float(m.body_subtreemass[self.obj_body])
+        # the free joint sits on the attachment frame (massless); the object's bodies hang below it
+        frame = int(m.jnt_bodyid[oj.id])
+        obj_bodies = {frame} | {b for b in range(m.nbody) if self._below(b, frame)}
+        self.mass = float(m.body_subtreemass[frame])
         if not self.mass > 0:
             raise HoldError(f"hold scene of hand {self.hand.name!r}: the object has no mass")
-        self.com_local = m.body_ipos[self.obj_body].copy()
-        self.inertia_max = float(m.body_inertia[self.obj_body].max())
+        self.obj_body = max(obj_bodies, key=lambda b: float(m.body_mass[b]))  # the load acts at its centre of mass
+        d0 = mujoco.MjData(m)
+        mujoco.mj_forward(m, d0)  # the object frame at the identity: world coordinates are object coordinates
+        self.com_local = d0.subtree_com[frame].copy()
+        inertia = np.zeros((3, 3))
+        for b in obj_bodies:  # composite inertia about the centre of mass (parallel-axis theorem)
+            R = d0.ximat[b].reshape(3, 3)
+            r = d0.xipos[b] - self.com_local
+            inertia += R @ np.diag(m.body_inertia[b]) @ R.T + m.body_mass[b] * (float(r @ r) * np.eye(3) - np.outer(r, r))
+        self.inertia = inertia
+        # bound on ½ωᵀIω about the frame origin (the free joint's angular velocity is about it)
+        self._rot_bound = float(np.linalg.eigvalsh(inertia).max()) + self.mass * float(self.com_local @ self.com_local)
         # contact filtering and parameters: hand geoms collide with the object's only
-        obj_bodies = {self.obj_body} | {b for b in range(m.nbody) if self._below(b, self.obj_body)}
         collidable = (m.geom_contype != 0) | (m.geom_conaffinity != 0)
         is_obj = np.array([int(m.geom_bodyid[i]) in obj_bodies for i in range(m.ngeom)])
         hand_g, obj_g = collidable & ~is_obj, collidable & is_obj
@@ -387,22 +403,32 @@ class HoldTester:
         n = d.ncon
         return float(max(0.0, -float(d.contact.dist[:n].min()))) if n else 0.0
 
-    def _state(self) -> tuple[float, float, float]:
-        """(centre-of-mass displacement m, rotation angle rad, kinetic energy J) of the object now."""
+    def _pose(self) -> tuple[np.ndarray, np.ndarray]:
+        """(centre of mass `(3,)` m, object frame at the start; unit quaternion `(4,)` wxyz) of the object now."""
         d, a = self.data, self.obj_qadr
         pos, quat = d.qpos[a:a + 3], d.qpos[a + 3:a + 7]
+        quat = quat / max(float(np.linalg.norm(quat)), 1e-300)
         R = np.empty(9)
-        mujoco.mju_quat2Mat(R, quat / max(np.linalg.norm(quat), 1e-300))
-        com = pos + R.reshape(3, 3) @ self.com_local
-        disp = float(np.linalg.norm(com - self.com_local))
-        angle = 2.0 * math.acos(min(1.0, abs(float(quat[0])) / max(float(np.linalg.norm(quat)), 1e-300)))
+        mujoco.mju_quat2Mat(R, quat)
+        return pos + R.reshape(3, 3) @ self.com_local, quat
+
+    def _state(self) -> tuple[float, float, float]:
+        """(centre-of-mass displacement m, rotation angle rad — both from the reference pose `_ref` —,
+        kinetic energy J) of the object now."""
+        d = self.data
+        com, quat = self._pose()
+        if not np.isfinite(com).all():
+            return math.inf, math.inf, math.inf
+        disp = float(np.linalg.norm(com - self._ref[0]))
+        angle = 2.0 * math.acos(min(1.0, abs(float(quat @ self._ref[1]))))
         v = d.qvel[self.obj_dadr:self.obj_dadr + 6]
-        ke = 0.5 * self.mass * float(v[:3] @ v[:3]) + 0.5 * self.inertia_max * float(v[3:] @ v[3:])
+        ke = 0.5 * self.mass * float(v[:3] @ v[:3]) + 0.5 * self._rot_bound * float(v[3:] @ v[3:])  # an upper estimate
         return disp, angle, ke
 
-    def _run(self, n: int, track: list) -> str:
+    def _run(self, n: int, track: list, check: bool = True) -> str:
         """Step `n` times, checking every `check_every` steps; `track` = [worst pos, worst angle, max
-        energy, steps]. Returns "" (ran), "broke" (a threshold crossed), or a divergence reason."""
+        energy, steps]. Returns "" (ran), "broke" (a threshold crossed; only if `check`), or a
+        divergence reason."""
         m, d, cfg = self.model, self.data, self.cfg
         limit = 0.5 * self.mass * cfg.max_speed ** 2
         done = 0
@@ -424,7 +450,7 @@ class HoldTester:
             if ke > limit:
                 return (f"diverged: the object's kinetic energy {ke:.3g} J exceeds ½·m·max_speed² = {limit:.3g} J "
                         f"(max_speed {cfg.max_speed} m/s)")
-            if disp > cfg.position_threshold or angle > cfg.angle_threshold:
+            if check and (disp > cfg.position_threshold or angle > cfg.angle_threshold):
                 return "broke"
         return ""
 
@@ -433,18 +459,21 @@ class HoldTester:
         actuated joints `q_closed (n_joints,)` (rad/m, `hand.joints` order: `ClosingResult.q`)."""
         cfg, d = self.cfg, self.data
         penetration = self.reset(T_obj_gcp, q_closed)
+        self._ref = self._pose()
         track = [0.0, 0.0, 0.0, 0]
         per: dict[str, list[float]] = {}
+        settle = [0.0, 0.0]
 
         def result(held: bool, direction, failure: str = "") -> HoldResult:
             return HoldResult(held, float(track[0]), float(track[1]), direction, penetration, failure,
-                              float(track[2]), int(track[3]), per)
+                              float(track[2]), int(track[3]), per, settle[0], settle[1])
 
-        status = self._run(cfg.settle_steps, track)
-        if status == "broke":
-            return result(False, "settle")
+        status = self._run(cfg.settle_steps, track, check=False)
+        settle[:] = track[:2]
+        track[0] = track[1] = 0.0
         if status:
             return result(False, None, status)
+        self._ref = self._pose()  # loads are measured from the settled grip
         saved = (d.time, d.qpos.copy(), d.qvel.copy(), d.act.copy(), d.qacc_warmstart.copy())
         force = cfg.force_factor * self.mass * cfg.gravity
         for name, u in DIRECTIONS:
