@@ -109,6 +109,8 @@ def bench_hand(hand_name: str, objects: list[str], args) -> dict:
         mean["steps_per_s"] = sum(r["steps_per_grasp"] * r["grasps"] for r in done) / sum(
             r["hold_ms"] * r["grasps"] / 1e3 for r in done)
         mean["hold_over_evaluation"] = mean["hold_ms"] / mean["evaluation_ms"]
+        # a held grasp simulates every step (a failure stops early): its cost at the measured step rate
+        mean["held_grasp_ms"] = 1e3 * (cfg.settle_steps + 6 * cfg.steps) / mean["steps_per_s"]
         mean["held"] = sum(r["held"] for r in done)
         mean["grasps"] = total
     from graspbench.physics.hold import hand_hold_gains
@@ -130,16 +132,16 @@ def markdown(out: dict) -> str:
         f"+ scores + {out['perturbations']} displaced closings under the hand's protocols); `hold` is the hold "
         f"test with the task defaults ({cfg['settle_steps']} settling + 6 × {cfg['steps']} steps of "
         f"{cfg['timestep'] * 1e3:g} ms, stopping at the first direction that breaks).", "",
-        "| hand | grasps | closing ms | evaluation ms | hold ms | hold / evaluation | steps/grasp | steps/s | held | condim | gains |",
-        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|",
+        "| hand | grasps | closing ms | evaluation ms | hold ms | hold / evaluation | ms if held (all steps) | steps/grasp | steps/s | held | condim | gains |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|",
     ]
     for name, e in out["hands"].items():
         m = e["mean"]
         if not m:
-            lines.append(f"| {name} | 0 | | | | | | | | | |")
+            lines.append(f"| {name} | 0 | | | | | | | | | | |")
             continue
         lines.append(f"| {name} | {m['grasps']} | {m['closing_ms']:.2f} | {m['evaluation_ms']:.1f} | {m['hold_ms']:.1f} | "
-                     f"{100 * m['hold_over_evaluation']:.0f} % | {m['steps_per_grasp']:.0f} | {m['steps_per_s']:.0f} | "
+                     f"{100 * m['hold_over_evaluation']:.0f} % | {m['held_grasp_ms']:.1f} | {m['steps_per_grasp']:.0f} | {m['steps_per_s']:.0f} | "
                      f"{m['held']}/{m['grasps']} | {e['condim']} | {e['gains']} |")
     lines += ["", "Per object: results/benchmarks/hold.json. The hold rate of ~20 random approaches says nothing "
               "about a method; the table runs record it per executed grasp.", ""]

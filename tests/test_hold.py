@@ -47,6 +47,7 @@ def test_two_opposite_soft_pads_hold(kind, size):
     assert r.held and r.direction is None and r.failure == ""
     assert set(r.per_direction) == {n for n, _ in DIRECTIONS}
     assert r.position < 0.005 and r.angle < np.radians(5)
+    assert r.settle_position < 0.005 and r.to_dict()["settle_position"] == r.settle_position
     # the same grasp again on the reset MjData: the same numbers (the scene is reused per grasp)
     again = tester.test(T, closing.q)
     assert again.to_dict() == r.to_dict()
@@ -77,6 +78,7 @@ def test_armar3_power_grasp_of_a_box_holds():
     assert tester.condim == 3  # ARMAR-III's protocol is Simox's: hard point contacts
     r = tester.test(T, closing.q)
     assert r.held, r
+    assert tester.mass == pytest.approx(1000.0 * 0.05 * 0.05 * 0.08)  # the box's density × volume, kg
     assert r.steps == HoldConfig().settle_steps + 6 * HoldConfig().steps
 
 
