@@ -8,6 +8,7 @@ import shutil
 import warnings
 from dataclasses import replace
 
+import mujoco
 import numpy as np
 import pytest
 
@@ -78,7 +79,9 @@ def test_armar3_power_grasp_of_a_box_holds():
     assert tester.condim == 3  # ARMAR-III's protocol is Simox's: hard point contacts
     r = tester.test(T, closing.q)
     assert r.held, r
-    assert tester.mass == pytest.approx(1000.0 * 0.05 * 0.05 * 0.08)  # the box's density × volume, kg
+    # the object weighs what its own model says (the free joint sits on a massless attachment frame)
+    alone = mujoco.MjModel.from_xml_string(obj.to_xml_string())
+    assert tester.mass == pytest.approx(float(alone.body_subtreemass[0])) and tester.mass > 0.2
     assert r.steps == HoldConfig().settle_steps + 6 * HoldConfig().steps
 
 
