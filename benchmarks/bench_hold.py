@@ -21,6 +21,7 @@ grasp, not for a hold rate. Writes results/benchmarks/hold.json and hold.md.
 from __future__ import annotations
 
 import argparse
+import os
 import platform
 import time
 import warnings
@@ -127,8 +128,9 @@ def markdown(out: dict) -> str:
     lines = [
         "# Hold test speed (benchmarks/bench_hold.py)", "",
         f"Reduced run: {out['grasps_per_object']} grasps per object on {', '.join(out['objects'])} "
-        f"(surface-normal approaches whose closing touches), one core, {out['machine']}; all timings from the "
-        "same run. `evaluation` is what the full table1 protocol does per executed grasp today (nominal closing "
+        f"(surface-normal approaches whose closing touches), one core, {out['machine']}, load average "
+        f"{out['load_average_at_start'][0]} at the start (a shared machine: absolute times vary, the ratios are "
+        "from the same run); all timings from the same run. `evaluation` is what the full table1 protocol does per executed grasp today (nominal closing "
         f"+ scores + {out['perturbations']} displaced closings under the hand's protocols); `hold` is the hold "
         f"test with the task defaults ({cfg['settle_steps']} settling + 6 × {cfg['steps']} steps of "
         f"{cfg['timestep'] * 1e3:g} ms, stopping at the first direction that breaks).", "",
@@ -159,7 +161,8 @@ def main() -> None:
     names = sorted(args.hands or list_hands(), key=lambda n: (n != "armar3_right", n))
     out = {"grasps_per_object": args.grasps, "objects": args.objects, "perturbations": args.perturbations,
            "seed": args.seed, "machine": platform.processor() or platform.machine(),
-           "hold_config": HoldConfig().to_dict(), "hands": {}}
+           "hold_config": HoldConfig().to_dict(), "load_average_at_start": [round(x, 2) for x in os.getloadavg()],
+           "hands": {}}
     for name in names:
         out["hands"][name] = e = bench_hand(name, args.objects, args)
         m = e["mean"]

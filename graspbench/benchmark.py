@@ -274,7 +274,7 @@ class ObjectEvaluator:
 def hold_fields(result) -> dict[str, Any]:
     """The record's hold-test fields of a `graspbench.physics.hold.HoldResult` (None: not tested —
     an invalid or failed sample, or the test off): `held`, `hold_tested`, `hold_position` m,
-    `hold_angle` rad, `hold_direction` (the first direction that broke it, "settle", or None),
+    `hold_angle` rad, `hold_direction` (the first direction that broke it, or None),
     `hold_penetration` m, `hold_failure` (why the simulation diverged; "" if it ran)."""
     if result is None:
         return {"held": False, "hold_tested": False, "hold_position": None, "hold_angle": None,

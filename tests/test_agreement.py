@@ -6,6 +6,9 @@ import pytest
 
 from graspbench.physics.agreement import agreement, bootstrap_auc, markdown, roc_auc, roc_auc_reference
 
+# rank sums vs pair counts: the same rational number, apart from float summation order
+AUC_TOL = 1e-12
+
 
 def test_auc_of_a_hand_computed_case():
     # held scores 0.35, 0.8; dropped 0.1, 0.4: of the 4 (held, dropped) pairs the held one is higher in
@@ -30,7 +33,7 @@ def test_auc_matches_pair_counting_on_random_scores():
     for _ in range(20):
         s = rng.integers(0, 5, size=40) / 4.0  # many ties
         y = rng.random(40) < 0.4
-        assert roc_auc(s, y) == pytest.approx(roc_auc_reference(s, y), abs=1e-12)
+        assert roc_auc(s, y) == pytest.approx(roc_auc_reference(s, y), abs=AUC_TOL)
 
 
 def test_bootstrap_interval_contains_the_estimate_and_is_seeded():
@@ -45,7 +48,7 @@ def test_bootstrap_interval_contains_the_estimate_and_is_seeded():
     # one bootstrap replicate by hand: the vectorised ranks give the same AUC as roc_auc
     idx = np.random.default_rng(7).integers(0, 200, size=(500, 200))
     one = bootstrap_auc(s, y, n_boot=1, seed=7)
-    assert one["ci"][0] == pytest.approx(roc_auc(s[idx[0]], y[idx[0]]))
+    assert one["ci"][0] == pytest.approx(roc_auc(s[idx[0]], y[idx[0]]), abs=AUC_TOL)
 
 
 def _rec(fc, held, *, simox_q=0.0, soft=0.0, rob=0.0, tested=True, failure=""):
