@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import json
 import math
 import sys
 import time
@@ -116,12 +117,21 @@ def trivial(views: list[dict]) -> np.ndarray:
     return T
 
 
-def model_poses(folder: Path, views: list[dict]) -> tuple[np.ndarray, float]:
+def model_poses(folder: Path, views: list[dict], camera) -> tuple[np.ndarray, float]:
     """The model's grasps on the views (Z-compensation to the paper's 0.42 m, as the evaluation does by
-    default; AVPP is not applied: these are the network's poses) and the ms per image at batch 1."""
+    default; AVPP is not applied: these are the network's poses) and the ms per image at batch 1. A
+    scorer folder (scorer.json): its best-scored candidate (no Z-compensation, as in the evaluation)."""
     from graspbench.execution import restore_z, z_compensate
     from graspbench.methods.dcnn import DcnnMethod
 
+    if (folder / "scorer.json").is_file():
+        from graspbench.methods.scorer import ScorerMethod
+
+        s = ScorerMethod(folder)
+        s.predict(views[0]["depth"], camera)
+        t0 = time.perf_counter()
+        P = np.stack([s.predict(v["depth"], camera) for v in views])
+        return P, 1000 * (time.perf_counter() - t0) / len(views)
     m = DcnnMethod(folder)
     shifted, shifts = zip(*(z_compensate(v["depth"], 0.42) for v in views))
     P = m.predict_batch(np.stack(shifted))
@@ -174,7 +184,7 @@ def main() -> None:
 
     task = load_task(args.task)
     folders = [Path(m) for m in args.model] or sorted(p for p in (paths.assets_dir() / "models").iterdir()
-                                                      if (p / "config.json").is_file())
+                                                      if (p / "config.json").is_file() or (p / "scorer.json").is_file())
     t0 = time.perf_counter()
     train_objs = list(task.config["objects"]["train"])
     eval_objs = list(task.config["objects"]["eval"])
@@ -187,13 +197,19 @@ def main() -> None:
     for name, views in sets.items():
         result["multimodality"][name] = float(np.mean([v["multimodal"] for v in views]))
         result["trivial"][name] = errors(trivial(views), views)
+    camera = task.camera()
     for f in folders:
-        cfg = read_config(f)
-        held = list(cfg.train.val_objects)
-        entry = {"config": cfg.name, "head": cfg.model.head, "hypotheses": cfg.model.hypotheses,
-                 "val_objects": held, "sets": {}}
+        if (f / "scorer.json").is_file():
+            meta = json.loads((f / "scorer.json").read_text())
+            held = list(meta["config"]["val_objects"])
+            entry = {"config": "scorer", "head": "scorer", "hypotheses": 0, "val_objects": held, "sets": {}}
+        else:
+            cfg = read_config(f)
+            held = list(cfg.train.val_objects)
+            entry = {"config": cfg.name, "head": cfg.model.head, "hypotheses": cfg.model.hypotheses,
+                     "val_objects": held, "sets": {}}
         for name, views in sets.items():
-            P, ms = model_poses(f, views)
+            P, ms = model_poses(f, views, camera)
             entry["sets"][name] = errors(P, views)
             entry["ms_per_image"] = ms
             if name == "training objects" and held:
@@ -242,7 +258,10 @@ def markdown(r: dict) -> str:
                 extra = f" (trivial {tt['pos_mm']:.1f} mm / {tt['rot_deg']:.1f}°)"
             lines.append(f"| `{m}` | {e['head']}{'×' + str(e['hypotheses']) if e['head'] == 'multi' else ''} | {name}{extra} | "
                          f"{s['pos_mm']:.1f} | {s['rot_deg']:.1f} | {s['set_pos_mm']:.1f} | {s['set_rot_deg']:.1f} | {rl} | {rs} |")
-    lines += ["", "Inference, one image on this machine: " + ", ".join(
+    lines += ["", "`scorer` (method `dcnn-score`) regresses no pose: it picks one of its 60 candidates at the visible "
+              "surface's centroid, so its errors against the label say little; its measure is the force closure of "
+              "the executed grasp (the committed Table I runs).", "",
+              "Inference, one image on this machine: " + ", ".join(
         f"`{m}` {e['ms_per_image']:.1f} ms" for m, e in r["models"].items()) + ".", "",
         "Held-out training objects (validation on unseen objects during training): " + "; ".join(
             f"`{m}`: {', '.join(e['val_objects']) or 'none (a seeded split of views)'}" for m, e in r["models"].items()) + ".", "",

@@ -58,9 +58,10 @@ def test_z_compensation_shifts_the_object_mean_to_the_training_distance():
     assert float(d[mask].astype(np.float64).mean()) == 0.625
 
 
-def test_z_compensation_shifts_to_the_methods_training_depth_not_the_dataset_distance():
-    """run_method: a method with a training depth sees its image's object mean there; one without it
-    at [execution] distance. The shift goes back onto the grasp."""
+def test_z_compensation_shifts_to_the_papers_42_cm_or_to_the_training_depth_when_asked():
+    """run_method: by default ([execution] z_target = "paper") every method sees its image's object mean at
+    [execution] distance (0.42 m, §III-F); with z_target = "training" a method with a training depth sees
+    it there, one without at distance. The shift goes back onto the grasp."""
     from graspbench.benchmark import run_method, z_target
     from graspbench.execution import ExecutionConfig
     from graspbench.methods import GraspMethod
@@ -78,12 +79,17 @@ def test_z_compensation_shifts_to_the_methods_training_depth_not_the_dataset_dis
     class Untrained(Trained):
         training_depth = None
 
-    cfg = ExecutionConfig(avpp=False, distance=0.42)
     d = _synthetic_depth()
+    paper = ExecutionConfig(avpp=False, distance=0.42)
+    assert z_target(Trained(), paper) == 0.42 and z_target(Untrained(), paper) == 0.42
+    ex = run_method(Trained(), d, None, paper, None)
+    assert seen["mean"] == pytest.approx(0.42, abs=1e-6) and ex.z_shift == pytest.approx(0.625 - 0.42, abs=1e-9)
+    assert ex.T_cam_pred[2, 3] == pytest.approx(0.625, abs=1e-6)  # shifted back onto the object
+    cfg = ExecutionConfig(avpp=False, distance=0.42, z_target="training")
     assert z_target(Trained(), cfg) == 0.395 and z_target(Untrained(), cfg) == 0.42
     ex = run_method(Trained(), d, None, cfg, None)
     assert seen["mean"] == pytest.approx(0.395, abs=1e-6) and ex.z_shift == pytest.approx(0.625 - 0.395, abs=1e-9)
-    assert ex.T_cam_pred[2, 3] == pytest.approx(0.625, abs=1e-6)  # shifted back onto the object
+    assert ex.T_cam_pred[2, 3] == pytest.approx(0.625, abs=1e-6)
     ex = run_method(Untrained(), d, None, cfg, None)
     assert seen["mean"] == pytest.approx(0.42, abs=1e-6) and ex.z_shift == pytest.approx(0.625 - 0.42, abs=1e-9)
 

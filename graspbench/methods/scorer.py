@@ -46,13 +46,15 @@ class ScorerMethod(GraspMethod):
 
     def predict(self, depth: np.ndarray, camera: Any = None) -> np.ndarray:
         """`depth: (H, W) float32, m` → `(4, 4) float64` T_cam_gcp, the best-scored candidate."""
-        from graspbench.candidates import candidates, height_maps
+        from graspbench.candidates import candidates, height_maps, object_points
 
         if camera is None:
             raise ValueError(f"{self.name}: needs the camera (its candidates are placed on the back-projected pixels)")
         c = self.scorer.data_config
-        C = candidates(depth, camera, self.approach, int(c["rolls"]), math.radians(float(c["tilt_deg"])))
-        maps = height_maps(depth, camera, C, int(c["grid"]), float(c["half"]), float(c["depth_range"]), self.approach)
+        P = object_points(depth, camera)
+        C = candidates(depth, camera, self.approach, int(c["rolls"]), math.radians(float(c["tilt_deg"])), points=P)
+        maps = height_maps(depth, camera, C, int(c["grid"]), float(c["half"]), float(c["depth_range"]), self.approach,
+                           points=P)
         s = self.scorer.scores(maps)
         self.last_scores = s
         return C[int(np.argmax(s))]
