@@ -44,7 +44,7 @@ def noisy_task(tmp_path_factory):
 
 
 def test_evaluation_views_are_noisy_exactly_as_training_views(noisy_task, monkeypatch):
-    from graspbench import dataset
+    from graspbench.dataset import sampling as dataset  # ObjectSampler draws from sampling.sample_rng
     from graspbench.execution import HandPolytopes
     from graspbench.hands import load_hand
 
