@@ -10,6 +10,12 @@ and joint names and the planning progress, and `payload_sha256` is a SHA-256 ove
 summary repeats that checksum; a summary whose checksum differs from its database is stale (it is
 rewritten with the next write) — the database itself is only trusted if its own checksum holds.
 
+Two digests: `payload_sha256` (the file's integrity checksum, over every entry, the run's timing
+included) and `content_sha256` (what the database *is*: every array, the seed, the format and the meta
+without `TIMING_META` — compute seconds and the message that quotes them). Whatever is made from a
+database refers to it by `content_sha256` (datasets, the oracle's fingerprint), so planning the same
+grasps again, on any backend, changes nothing downstream.
+
 Arrays (N grasps, J joints, C = most contacts of any grasp; rows are in attempt order):
 
     poses              (N, 4, 4) float64  GCP pose in the object frame, m
@@ -54,6 +60,8 @@ from graspbench.errors import GraspbenchError
 from graspbench.io import arrays_digest, atomic_write_bytes, atomic_write_json, json_default
 
 FORMAT_VERSION = 1
+#: meta fields that say how long planning took, not what it produced: outside `content_sha256`.
+TIMING_META = ("seconds", "cpu_seconds", "message")
 
 # Per-grasp arrays and their dtypes (the padded contact arrays are built from per-grasp lists).
 _GRASP_ARRAYS = {
@@ -199,6 +207,16 @@ class GraspDatabase:
         A["meta"] = np.array(json.dumps(self.meta, sort_keys=True, default=json_default))
         return A
 
+    @property
+    def content_sha256(self) -> str:
+        """SHA-256 (hex) of the database's content: `payload()` with the meta's `TIMING_META` fields left
+        out (the file's `payload_sha256` covers those too). Equal for the same grasps, planned with the
+        same configuration, however long it took and wherever it ran."""
+        A = self.payload()
+        A["meta"] = np.array(json.dumps({k: v for k, v in self.meta.items() if k not in TIMING_META},
+                                        sort_keys=True, default=json_default))
+        return payload_digest(A)
+
     def to_bytes(self) -> tuple[bytes, str]:
         """The compressed `.npz` bytes and the payload checksum."""
         payload = self.payload()
@@ -305,6 +323,7 @@ def summarize(db: GraspDatabase, **extra: Any) -> dict[str, Any]:
         "format_version": FORMAT_VERSION,
         "file": db.path.name if db.path else None,
         "payload_sha256": db.payload_sha256,
+        "content_sha256": db.content_sha256,
         "hand": m.get("hand"), "object": m.get("object"), "seed": m.get("seed"),
         "mesh_hash": m.get("mesh_hash"), "hand_hash": m.get("hand_hash"), "quality_mesh": m.get("quality_mesh", "hulls"),
         "accepted": n, "attempts": attempts,

@@ -195,6 +195,26 @@ def test_dataset_shards_are_identical_on_the_local_pool_and_on_ray(cluster, task
     assert shards["local-2"] == shards["local-1"] and shards["ray"] == shards["local-1"]
 
 
+def test_plan_then_dataset_build_gives_identical_npz_files_on_the_local_pool_and_on_ray(cluster, task, tmp_path,
+                                                                                        monkeypatch):
+    """Issue 22 point 5: each backend plans its own grasp database (its file differs: the run's timing)
+    and builds the dataset from it; the shards refer to the database by content, so their bytes agree."""
+    from graspbench.grasp_db import TIMING_META
+
+    shards, dbs = {}, {}
+    for name, kw in {"local-1": {"workers": 1}, "ray": {"backend": "ray"}}.items():
+        use_data(monkeypatch, tmp_path / name)
+        plan_objects(["ball"], hand=HAND, config=planner_config(task.config["planner"]), seed=0, **kw)
+        dbs[name] = read_db(db_path(HAND, "ball"))
+        r = build_dataset(task, plan_missing=False, **kw)
+        assert r.manifest["complete"] and r.manifest["counts"]["samples"] == 4
+        shards[name] = {p.name: p.read_bytes() for p in sorted((r.path / "shards").glob("*.npz"))}
+    assert dbs["ray"].equals(dbs["local-1"]) and dbs["ray"].content_sha256 == dbs["local-1"].content_sha256
+    timing = {k: v for k, v in dbs["ray"].meta.items() if k not in TIMING_META}
+    assert timing == {k: v for k, v in dbs["local-1"].meta.items() if k not in TIMING_META}
+    assert len(shards["local-1"]) == 2 and shards["ray"] == shards["local-1"]
+
+
 def test_a_users_method_from_a_folder_travels_by_value(cluster, task, tmp_path, monkeypatch):
     """`package.module:Class` from a folder on the driver's path only: its code is pickled by value."""
     pkg = tmp_path / "user_methods_ray"

@@ -44,7 +44,10 @@ number of workers (fixed zip timestamps, sorted entries). Shard arrays (n sample
     spawn_key      (n, 2) int64       (object_key(o), k): the sample's stream is SeedSequence(seed, spawn_key)
     redraws        (n, 3) int32       draws rejected before this sample, per REDRAW_REASONS
     seed, shard_index, format_version  () int64;  object  () str
-    dataset_hash, grasp_db_sha256      () str: the configuration and the grasp database it was made from
+    dataset_hash, grasp_db_sha256      () str: the configuration and the grasp database it was made from (the
+                                       database's content hash, `GraspDatabase.content_sha256`: its grasps and
+                                       configuration, never its timing, so shards are the same bytes however
+                                       and wherever the database was planned)
     payload_sha256                     () str: SHA-256 over all other entries
 
 Modules by stage: `base` (locations, seeds, DatasetError), `labels` (grasp selection, labels),

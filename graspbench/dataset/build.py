@@ -44,7 +44,7 @@ def _sampler(job: dict[str, Any]) -> ObjectSampler:
     if not db_file.is_absolute():  # relative to the data folder (a Ray worker's is a copy of the driver's)
         db_file = paths.data_dir() / db_file
     db = read_db(db_file)
-    if db.payload_sha256 != job["db_sha256"]:
+    if db.content_sha256 != job["db_sha256"]:
         raise DatasetError(f"{job['db_path']}: the grasp database changed while the dataset was being built")
     c = job["camera"]
     camera = PinholeCamera(c["width"], c["height"], math.radians(c["fovy_deg"]), c["near"], c["far"])
@@ -211,9 +211,19 @@ def _grasp_databases(task, plan_missing: bool, progress, t0: float, be=None) -> 
         if len(db) == 0:
             raise DatasetError(f"{path}: the grasp database of {o} has no grasps; drop {o} from the task or replan it")
         n = min(len(db), int(planner["grasps"]))
-        dbs[o] = {"path": str(path), "sha256": db.payload_sha256, "grasps": n, "grasps_in_file": len(db),
+        dbs[o] = {"path": str(path), "content_sha256": db.content_sha256, "grasps": n, "grasps_in_file": len(db),
                   "status": db.meta.get("status")}
     return dbs, planned
+
+
+def _recorded_db_changed(old: dict[str, Any], new: dict[str, Any]) -> bool:
+    """Whether the grasp database a manifest recorded (`old`) is not the one there now (`new`): by
+    content hash; a manifest from before content hashes recorded the file's payload checksum ("sha256")."""
+    if "content_sha256" in old:
+        return old["content_sha256"] != new["content_sha256"]
+    from graspbench.grasp_db import read_db
+
+    return old.get("sha256") != read_db(new["path"]).payload_sha256
 
 
 def _new_manifest(task, dbs: dict[str, Any], geoms: dict[str, ObjectGeometry], backend: str) -> dict[str, Any]:
@@ -332,7 +342,7 @@ def _build_locked(task, folder: Path, workers: int, progress, plan_missing: bool
                                f"this task {fresh['dataset_hash'][:12]}); delete the folder")
         for o, info in old["objects"].items():
             new = fresh["objects"].get(o)
-            if new and (info["grasp_db"]["sha256"] != new["grasp_db"]["sha256"] or
+            if new and (_recorded_db_changed(info["grasp_db"], new["grasp_db"]) or
                         info["grasp_db"]["grasps"] != new["grasp_db"]["grasps"]):
                 raise DatasetError(f"{folder}: the grasp database of {o} ({new['grasp_db']['path']}) changed since its "
                                    "shards were written; delete the dataset folder to rebuild it with the new grasps")
@@ -360,7 +370,7 @@ def _build_locked(task, folder: Path, workers: int, progress, plan_missing: bool
                 A = read_shard(p)
                 if (str(A["object"]) == o and int(A["shard_index"]) == i and len(A["depth"]) == stop - start
                         and int(A["sample_index"][0]) == start and str(A["dataset_hash"]) == fresh["dataset_hash"]
-                        and str(A["grasp_db_sha256"]) == dbs[o]["sha256"]):
+                        and str(A["grasp_db_sha256"]) == dbs[o]["content_sha256"]):
                     data = p.read_bytes()
                     entries[(o, i)] = {
                         "file": f"shards/{p.name}", "object": o, "index": i, "start": start, "samples": stop - start,
@@ -407,7 +417,7 @@ def _build_locked(task, folder: Path, workers: int, progress, plan_missing: bool
     for o, i, start, stop in todo:
         jobs.append({"object": o, "shard_index": i, "start": start, "stop": stop, "config_sha": config_sha,
                      "dataset": cfg["dataset"], "camera": cfg["camera"], "db_path": _data_relative(dbs[o]["path"]),
-                     "db_sha256": dbs[o]["sha256"], "grasps": dbs[o]["grasps"], "mesh_sha256": geoms[o].mesh_sha256,
+                     "db_sha256": dbs[o]["content_sha256"], "grasps": dbs[o]["grasps"], "mesh_sha256": geoms[o].mesh_sha256,
                      "approach_axis": list(approach_axis), "path": shard_name(o, i)})
 
     def finished(entry: dict[str, Any]) -> None:

@@ -145,14 +145,24 @@ class OracleMethod(GroundTruthMethod):
                 "phi": np.round(self.phi, 12).tolist()}
 
     def input_digests(self, objects) -> dict[str, str | None]:
-        """`{object: SHA-256 (16 hex) of its grasp-database file}` (None where there is none): what the
-        oracle reads, part of its fingerprint, so a re-planned database invalidates its results."""
+        """`{object: digest (16 hex)}` of what the oracle reads per object, part of its fingerprint: the
+        SHA-256 of its grasp database's `poses` array (`graspbench.io.arrays_digest`), so a re-planned
+        database with other grasps invalidates its results and one with the same grasps (a `plan --force`,
+        another backend; only the timing differs) keeps them. None where there is no database; an
+        unreadable file stands for itself (`file:` + the SHA-256 of its bytes)."""
         import hashlib
 
-        from graspbench.grasp_db import db_path
+        from graspbench.grasp_db import GraspDatabaseError, db_path, read_db
+        from graspbench.io import arrays_digest
 
         out: dict[str, str | None] = {}
         for o in objects:
             path = db_path(self.hand, o)
-            out[o] = hashlib.sha256(path.read_bytes()).hexdigest()[:16] if path.is_file() else None
+            if not path.is_file():
+                out[o] = None
+                continue
+            try:
+                out[o] = arrays_digest({"poses": np.ascontiguousarray(read_db(path).poses, dtype=np.float64)})[:16]
+            except GraspDatabaseError:
+                out[o] = "file:" + hashlib.sha256(path.read_bytes()).hexdigest()[:16]
         return out
