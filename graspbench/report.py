@@ -558,10 +558,9 @@ def markdown(table: dict, *, title: str, meta: dict) -> str:
 def csv_text(table: dict, meta: dict | None = None) -> str:
     """Table I as CSV: one row per object, then a "mean" row; raw fractions, empty cells where undefined.
     The flat columns are the headline protocol's; then `<protocol>:<metric>` (+ `_lo`, `_hi`) for every
-    protocol. The first lines, starting with "#", stamp the protocols' values (`QualityProtocol.to_dict()`
-    as JSON; read with e.g. `pandas.read_csv(path, comment="#")`)."""
-    import json
-
+    protocol. Plain CSV: the header is the first line (`csv.DictReader`, `pandas.read_csv` read it as it
+    is); the protocols' values and what the columns mean live in the table1.json beside it (`meta`
+    "protocols", and "csv": `csv_notes`)."""
     paper = table.get("paper", {})
     names = list(table.get("protocols") or []) if isinstance(table.get("protocols"), list) else []
     header = ["object", "samples", "failures"]
@@ -572,13 +571,6 @@ def csv_text(table: dict, meta: dict | None = None) -> str:
             header += [f"{p}:{key}", f"{p}:{key}_lo", f"{p}:{key}_hi"]
     header += ["avpp_distance_mm"] + [f"paper_{k}" for k in PAPER_KEYS]
     buf = io.StringIO()
-    dicts = protocol_dicts(meta or {})
-    if names:
-        buf.write(f"# headline protocol: {names[0]}; protocols: {', '.join(names)}; paper_* columns are Simox's "
-                  f"(force closure: {PAPER_UNDEFINED} as to the denominator)\n")
-    for p in names:
-        if p in dicts:
-            buf.write(f"# protocol {p}: {json.dumps(dicts[p], sort_keys=True)}\n")
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(header)
 
@@ -601,8 +593,19 @@ def csv_text(table: dict, meta: dict | None = None) -> str:
     return buf.getvalue()
 
 
+def csv_notes(table: dict) -> dict[str, Any]:
+    """What table1.csv's columns mean (kept in table1.json, "csv"; the CSV itself is plain)."""
+    names = list(table.get("protocols") or []) if isinstance(table.get("protocols"), list) else []
+    return {"headline_protocol": names[0] if names else None, "protocols": names,
+            "columns": "the flat columns are the headline protocol's; then <protocol>:<metric> with _lo/_hi "
+                       "(95% bootstrap interval); raw fractions, empty where undefined",
+            "paper_columns": f"Simox's (force closure: {PAPER_UNDEFINED} as to the denominator)",
+            "protocol_values": "meta.protocols (QualityProtocol.to_dict())"}
+
+
 def read_csv_table(path: Path) -> list[dict[str, str]]:
-    """The rows of a table1.csv written by `csv_text` (its "#" metadata lines skipped)."""
+    """The rows of a table1.csv written by `csv_text` ("#" lines of tables written before CSVs were plain
+    are skipped)."""
     lines = [ln for ln in Path(path).read_text().splitlines() if not ln.startswith("#")]
     return list(csv.DictReader(lines))
 
@@ -613,7 +616,8 @@ def write_table(folder: Path, table: dict, *, title: str, meta: dict) -> dict[st
 
     folder = Path(folder)
     return {
-        "json": atomic_write_json(folder / "table1.json", {"title": title, "meta": meta, "table": table}),
+        "json": atomic_write_json(folder / "table1.json", {"title": title, "meta": meta, "table": table,
+                                                            "csv": csv_notes(table)}),
         "csv": atomic_write_text(folder / "table1.csv", csv_text(table, meta)),
         "md": atomic_write_text(folder / "table1.md", markdown(table, title=title, meta=meta)),
     }

@@ -136,9 +136,10 @@ def test_write_table(tmp_path):
     assert rows[1]["paper_valid"] == ""
     assert float(rows[2]["valid"]) == pytest.approx((0.5 + 1.0) / 2)
     assert "force_closure_lo" in rows[0] and "avpp_hi" in rows[0] and "classical:quality_hi" in rows[0]
-    head = paths["csv"].read_text().splitlines()[:4]
-    assert head[0].startswith("# headline protocol: simox; protocols: simox, classical, soft")
-    assert json.loads(head[3].split(": ", 1)[1])["contact_model"] == "soft"  # the values are stamped
+    head = paths["csv"].read_text().splitlines()[0]
+    assert head.startswith("object,samples,failures,force_closure,")  # plain CSV: the header first
+    assert doc["csv"]["headline_protocol"] == "simox" and doc["csv"]["protocols"] == ["simox", "classical", "soft"]
+    assert doc["meta"]["protocols"][2]["contact_model"] == "soft"  # the values live in the JSON
     md = paths["md"].read_text()
     assert md.startswith("# Table I (test)")
     assert "| bleach | 50% (96%) | 38% (84%) | 38% (84%) | 0.15 (0.32) | 50% (18%) |" in md

@@ -15,7 +15,7 @@ from graspbench import __version__
 from graspbench.errors import GraspbenchError
 
 # Command groups, in the order `--help` lists them.
-COMMAND_MODULES = ["run", "hands", "objects", "plan", "grasps", "dataset", "train", "predict", "leaderboard",
+COMMAND_MODULES = ["run", "verify", "hands", "objects", "plan", "grasps", "dataset", "train", "predict", "leaderboard",
                    "report"]
 
 
