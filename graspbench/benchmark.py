@@ -476,13 +476,56 @@ def method_fingerprint(method, objects=()) -> str:
 
 
 #: The modules (paths relative to the package) whose code computes a chunk's records: drawing the
-#: view, the hand and object models, closing, contacts, scoring, Z-compensation and AVPP. Their source
-#: text is part of every evaluation key (`code_version`), with the scoring functions of this module
-#: (CHUNK_FUNCTIONS) and the source of the method's classes.
+#: view (and its seeding: dataset/base.py's object_key), the hand and object models, closing, contacts,
+#: scoring, Z-compensation (training_depth.py: the DCNN's target depth) and AVPP, the oracle's grasp
+#: selection (dataset/labels.py, Φ from dataset/sampling.py). Their source text is part of every
+#: evaluation key (`code_version`), with the scoring functions of this module (CHUNK_FUNCTIONS) and
+#: the source of the method's classes. Every other module an evaluation imports is in CODE_EXCLUDED
+#: with its reason (tests/test_code_version.py checks both lists against a real evaluation's imports).
 CODE_MODULES = ("views.py", "render.py", "transforms.py", "evaluation.py", "execution.py", "planner.py",
-                "sim/*.py", "quality/*.py", "hands/*.py", "objects/asset.py",
+                "training_depth.py", "dataset/__init__.py", "dataset/base.py", "dataset/labels.py",
+                "dataset/sampling.py", "sim/*.py", "quality/*.py", "hands/*.py", "objects/asset.py",
                 "objects/decompose.py", "objects/mesh.py", "objects/mjcf.py", "objects/procedural.py",
                 "objects/spec.py", "objects/ycb.py")
+#: Modules outside the code version, each with why its code cannot change a record.
+CODE_EXCLUDED = {
+    "__init__.py": "the package's version string; nothing computed",
+    "__main__.py": "the `python -m graspbench` entry point: calls the command line",
+    "benchmark.py": "hashed by function: CHUNK_FUNCTIONS (view streams, ObjectEvaluator, run_method, "
+                    "evaluate_chunk) are in the code version; the rest orchestrates chunks, folders and tables",
+    "errors.py": "exception classes: their messages never enter a record's numbers",
+    "io.py": "atomic writes, JSON encoding and array digests of the files the stages write",
+    "paths.py": "where the folders are (GRASPBENCH_* variables); a record holds no path",
+    "parallel.py": "the local process pool; records are identical for any number of workers (test_backends)",
+    "workunits.py": "the backends that run chunks (local pool, Ray); records are identical on either (test_backends)",
+    "tasks.py": "parses and checks task files; the task's values enter the evaluation key as data (its sections)",
+    "grasp_db.py": "reads grasp databases; the oracle's inputs enter its fingerprint by content (input_digests)",
+    "methods/__init__.py": "re-exports the method classes; a method's own source is hashed through its classes",
+    "methods/registry.py": "builds a method from its spec; the method's classes and description are hashed "
+                           "(code_version, method_fingerprint)",
+    "objects/registry.py": "finds object folders and their content hashes, which enter the evaluation key as data",
+    "objects/check.py": "checks a new object folder (objects add); evaluation loads checked assets only",
+    "objects/__init__.py": "re-exports of the object modules",
+    "dataset/shards.py": "the dataset's shard files: an evaluation renders its own views and reads no dataset",
+    "dataset/build.py": "building datasets: an evaluation reads no dataset",
+    "dataset/reader.py": "reading datasets (the DCNN's training depth comes from its checkpoint's record)",
+    "dataset/draw.py": "a picture of a dataset sample",
+    "model/__init__.py": "re-exports of the model package",
+    "model/loss.py": "the training loss: the trained parameters are hashed (params_sha256), not how they were made",
+    "model/sources.py": "training data sources: the trained parameters are hashed, not how they were made",
+    "model/train.py": "training: the trained parameters are hashed (params_sha256), not how they were made",
+    "model/state.py": "the training state: the trained parameters are hashed, not how they were made",
+    "report.py": "tables from finished records (aggregation, Markdown, CSV): computes no record",
+    "leaderboard.py": "the leaderboard from finished tables",
+    "site.py": "the browsable report from finished tables",
+    "site_check.py": "checks the built report",
+    "viz.py": "figure helpers for pictures",
+    "example_grasps.py": "examples.png from finished records",
+    "robustness_curve.py": "re-executes finished records for a curve; writes no chunk",
+    "pipeline.py": "the plan → dataset → train chain of commands",
+    "verify.py": "re-evaluates recorded samples with evaluate_chunk; writes no chunk",
+    "cli/*.py": "the command line: parses arguments and prints",
+}
 CHUNK_FUNCTIONS = ("view_rng", "robustness_seed", "ObjectEvaluator", "empty_protocol_scores", "wants_z_compensation", "z_target",
                    "run_method", "evaluate_chunk")
 #: The DCNN's inference code (graspbench.methods.dcnn loads it), hashed with its method.
