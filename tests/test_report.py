@@ -137,7 +137,7 @@ def test_write_table(tmp_path):
     assert float(rows[2]["valid"]) == pytest.approx((0.5 + 1.0) / 2)
     assert "force_closure_lo" in rows[0] and "avpp_hi" in rows[0] and "classical:quality_hi" in rows[0]
     head = paths["csv"].read_text().splitlines()[0]
-    assert head.startswith("object,samples,failures,force_closure,")  # plain CSV: the header first
+    assert head.startswith("object,samples,failures,valid,valid_lo,")  # plain CSV: the header first
     assert doc["csv"]["headline_protocol"] == "simox" and doc["csv"]["protocols"] == ["simox", "classical", "soft"]
     assert doc["meta"]["protocols"][2]["contact_model"] == "soft"  # the values live in the JSON
     md = paths["md"].read_text()
