@@ -118,7 +118,8 @@ class VerifyReport:
             worst = ""
             if kind in ("value", "fraction") and diff:
                 worst = f", largest |difference| {max(_abs_diff(d) for d in diff):.3g}"
-            lines.append(f"  {kind + 's':10s} ({tol}): {n} cells, {len(diff)} differ, {len(out)} outside{worst}")
+            label = {"copies": "copies"}.get(kind, kind + "s")
+            lines.append(f"  {label:10s} ({tol}): {n} cells, {len(diff)} differ, {len(out)} outside{worst}")
         for d in self.differences[:20]:
             lines.append(f"    {d.object} #{d.sample_index} {d.column}: recorded {d.recorded or '(empty)'}, now "
                          f"{d.now or '(empty)'} ({d.kind}, {'within' if d.within else 'OUTSIDE'} tolerance)")
