@@ -25,6 +25,11 @@ decision flipped, 1 sample with a collision count off by one; no executed grasp'
 mean at the printed precision. The tolerances admit exactly that much (the quality's by a factor of
 2 over the largest difference seen) and nothing of the size a changed method, view or hand makes.
 
+Each sample is evaluated as a chunk of its own, so a method that predicts in batches (the DCNN's
+`predict_batch`) sees a batch of one where the run saw its chunk (`chunk_size`); XLA on CPU may round
+that differently (measured: 3 samples of the committed table1-quick DCNN run on the machine that made
+it, one with ε and quality 1e-7 apart — in the 6th digit, well within `ATOL`).
+
 samples.csv stores floats with 6 significant digits, so the re-evaluated records are written through
 the same writer (`graspbench.benchmark.write_samples_csv`) and compared as read back.
 """
