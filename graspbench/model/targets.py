@@ -74,10 +74,12 @@ class TargetSource(DatasetSource):
                                     f"the multi head's labels need the grasp databases the dataset was built from "
                                     f"(python -m graspbench plan --objects {obj})")
             db = read_db(path)
-            want = entry.get("sha256")
-            if want and db.payload_sha256 != want:
+            # the manifest names the database by its content hash (older manifests: the file's payload checksum)
+            have, want = ((db.content_sha256, entry["content_sha256"]) if "content_sha256" in entry
+                          else (db.payload_sha256, entry.get("sha256")))
+            if want and have != want:
                 raise TrainingError(f"{path}: its grasps differ from those dataset {self.dataset.path.name} was built "
-                                    f"from (payload {db.payload_sha256[:12]} ≠ {str(want)[:12]}); rebuild the dataset")
+                                    f"from (content {have[:12]} ≠ {str(want)[:12]}); rebuild the dataset")
             self._grasps[obj] = np.asarray(db.poses[: int(entry["grasps"])], dtype=np.float64)
         return self._grasps[obj]
 
