@@ -6,8 +6,9 @@ view stream under the seed `SEED`, not the evaluation's seed, so no evaluation v
 view, and the evaluation objects are never used): the candidates of `graspbench.candidates`, each
 executed by `graspbench.benchmark.run_method` (AVPP against the depth pixels) and scored by
 `ObjectEvaluator.execute_and_score` at the object's true pose under the task's headline protocol with
-`perturbations` displaced copies. Label: the copies' force-closure rate, colliding copies counted as
-failures (the headline measure; 0 when the grasp is invalid), and the nominal force closure.
+`perturbations` displaced copies (the dynamic hold test off). Label: the copies' force-closure rate,
+colliding copies counted as failures (the headline measure; 0 when the grasp is invalid), and the
+nominal force closure.
 
     python -m graspbench train --task table1 --config scorer     # builds this (cached), then trains
 
@@ -103,7 +104,8 @@ def build(task, cfg: ScorerDataConfig = ScorerDataConfig(), workers: int = 2, pr
     if out.is_file():
         return out
     ev = dict(task.config.get("evaluation", {}) or {})
-    ev.update(seed=SEED, perturbations=cfg.perturbations)
+    # the labels are the headline measure; the dynamic hold test is not part of them
+    ev.update(seed=SEED, perturbations=cfg.perturbations, hold={**dict(ev.get("hold", {}) or {}), "enabled": False})
     t = task.with_overrides(evaluation=ev)
     jobs = [{"task_name": t.name, "task_path": str(t.path), "task_config": t.config, "cfg": asdict(cfg), "object": o}
             for o in t.config["objects"]["train"]]
