@@ -47,6 +47,10 @@ ROBUST_STREAM = 2  # ... of the perturbation streams
 FORMAT_VERSION = 2  # 2: records carry "protocols" (every protocol's scores, both denominators)
 # The protocols a task scores when its [evaluation] section names none, in order (the first is the headline).
 DEFAULT_PROTOCOLS = ("hand", "simox", "classical", "soft")
+DEFAULT_PREDICT_TIMEOUT = 120.0  # s, [evaluation] predict_timeout
+# [evaluation] keys that change neither a sample's record nor the table: not part of the evaluation key
+# nor of a run's identity (`run_identity`). predict_timeout is handled per chunk (`read_chunk`).
+NOT_RESULT_KEYS = ("chunk_size", "predict_timeout")
 
 
 class EvaluationError(GraspbenchError, RuntimeError):
@@ -68,7 +72,10 @@ class EvaluationConfig:
     preshape:
     the hand preshape grasps are executed with (None = open hand, as the planner's grasps);
     checkpoint: the DCNN `dcnn` means (see graspbench.methods.registry); bootstrap: resamples of the
-    95% confidence intervals; examples: pictures per object in examples.png."""
+    95% confidence intervals; examples: pictures per object in examples.png; predict_timeout: seconds
+    one `predict` (or one chunk's `predict_batch`) may take before its samples are failures with the
+    reason "timed out after N s" (`run --predict-timeout`; not part of the evaluation key, see
+    `read_chunk`)."""
 
     samples_per_object: int = 256
     perturbations: int = 300
@@ -79,6 +86,7 @@ class EvaluationConfig:
     checkpoint: str | None = None
     bootstrap: int = 1000
     examples: int = 1
+    predict_timeout: float = DEFAULT_PREDICT_TIMEOUT
 
     @classmethod
     def from_section(cls, section: dict[str, Any] | None, where: str = "[evaluation]") -> EvaluationConfig:
@@ -89,7 +97,14 @@ class EvaluationConfig:
                                   f"as a list, e.g. protocols = [{section['protocol']!r}] (the first is the headline)")
         unknown = sorted(set(section) - known)
         if unknown:
-            raise EvaluationError(f"{where}: unknown key(s) {unknown}; known: {sorted(known)}")
+            import difflib
+
+            hints = []
+            for k in unknown:
+                close = difflib.get_close_matches(k, sorted(known), n=1, cutoff=0.6)
+                hints.append(f"{k!r}" + (f" (did you mean {close[0]!r}?)" if close else ""))
+            raise EvaluationError(f"{where}: unknown key{'s' if len(unknown) > 1 else ''} {', '.join(hints)}; "
+                                  f"known: {', '.join(sorted(known))}")
         if "protocols" in section:
             from graspbench.quality import parse_protocol_names
 
@@ -103,7 +118,10 @@ class EvaluationConfig:
                 raise EvaluationError(f"{where}: {key} must be a positive integer, got {getattr(cfg, key)!r}")
         if not (isinstance(cfg.perturbations, int) and cfg.perturbations >= 0):
             raise EvaluationError(f"{where}: perturbations must be an integer >= 0, got {cfg.perturbations!r}")
-        return cfg
+        t = cfg.predict_timeout
+        if isinstance(t, bool) or not isinstance(t, (int, float)) or not (t > 0 and t != float("inf")):
+            raise EvaluationError(f"{where}: predict_timeout must be a number of seconds > 0, got {t!r}")
+        return replace(cfg, predict_timeout=float(t))
 
     @classmethod
     def for_task(cls, task) -> EvaluationConfig:
@@ -142,6 +160,70 @@ class EvaluationConfig:
             raise EvaluationError('[evaluation] protocols: "hand" is resolved by EvaluationConfig.for_task(task)')
 
         return [get_protocol(n, n_perturbations=self.perturbations) for n in self.protocols]
+
+
+# ---------------------------------------------------------------------- a run's identity
+@dataclass(frozen=True)
+class RunIdentity:
+    """Where a run of a task writes, decided by its content. `name`: the task's name when the run is
+    the named task file as written (`as_written`), else "<task>~<hash12>" (hash12: the first 12 hex
+    digits of the sha256 of its configuration, `NOT_RESULT_KEYS` left out), so that a subset or an
+    override never writes into the task's folders; `differences`: the dotted keys in which it differs
+    from the file; `objects`: the evaluation objects."""
+
+    name: str
+    as_written: bool
+    differences: tuple[str, ...]
+    objects: tuple[str, ...]
+    hash12: str
+
+
+def _identity_config(config: dict[str, Any]) -> dict[str, Any]:
+    """What a run's identity is: the configuration with [evaluation] in its parsed form (defaults
+    filled in, so writing a default out changes nothing) and NOT_RESULT_KEYS dropped."""
+    out = json.loads(json.dumps(config))
+    try:
+        ev = EvaluationConfig.from_section(out.get("evaluation")).to_dict()
+    except GraspbenchError:
+        ev = dict(out.get("evaluation") or {})
+    out["evaluation"] = {k: v for k, v in ev.items() if k not in NOT_RESULT_KEYS}
+    out.pop("description", None)
+    return out
+
+
+def _differences(a: Any, b: Any, prefix: str = "") -> list[str]:
+    if isinstance(a, dict) and isinstance(b, dict):
+        out = []
+        for k in sorted(set(a) | set(b)):
+            out += _differences(a.get(k), b.get(k), f"{prefix}.{k}" if prefix else str(k))
+        return out
+    return [] if a == b else [prefix]
+
+
+def named_task_config(task) -> dict[str, Any] | None:
+    """The configuration of the task file `task` is named after, with `task`'s hand: the file under
+    tasks_dir() of that name when there is one (a file elsewhere with a shipped task's name is compared
+    with the shipped one, so it cannot write into its folder), else `task.path`; None when unreadable."""
+    from graspbench.tasks import TaskError, load_task
+
+    named = paths.tasks_dir() / f"{task.base_name}.toml"
+    try:
+        return load_task(named if named.is_file() else task.path, task.config["hand"]).config
+    except (TaskError, GraspbenchError, OSError):
+        return None
+
+
+def run_identity(task) -> RunIdentity:
+    """The `RunIdentity` of a run of `task` (see there)."""
+    from graspbench.tasks import canonical_json
+
+    mine = _identity_config(task.config)
+    named = named_task_config(task)
+    diffs = tuple(_differences(_identity_config(named), mine)) if named is not None else ("the task file",)
+    h = hashlib.sha256(canonical_json(mine).encode()).hexdigest()[:12]
+    as_written = not diffs
+    return RunIdentity(task.name if as_written else f"{task.name}~{h}", as_written, diffs,
+                       tuple(task.config["objects"]["eval"]), h)
 
 
 def view_rng(seed: int, obj: str, k: int) -> np.random.Generator:
@@ -276,10 +358,50 @@ def z_target(method, exec_cfg) -> float:
     return float(t) if t is not None else float(exec_cfg.distance)
 
 
+class PredictTimeout(Exception):
+    """A `predict` (or `predict_batch`) that did not return within the run's predict_timeout."""
+
+
+def call_with_timeout(fn: Callable[[], Any], timeout: float | None) -> Any:
+    """`fn()`, or PredictTimeout("timed out after N s") when it has not returned within `timeout`
+    seconds (None: no limit). The call runs on a daemon thread: Python cannot stop a thread, so a hung
+    call is left running and this process is marked hung (`_WORKER["hung"]`): the local pool then
+    replaces the worker after its chunk, a Ray worker exits before its next unit (Ray retries that unit
+    on a new worker). With one worker (the calling process) the thread ends with the process."""
+    if timeout is None:
+        return fn()
+    import threading
+
+    box: dict[str, Any] = {}
+
+    def target() -> None:
+        try:
+            box["value"] = fn()
+        except BaseException as exc:  # noqa: BLE001 - handed to the caller
+            box["error"] = exc
+
+    t = threading.Thread(target=target, name="graspbench-predict", daemon=True)
+    t.start()
+    t.join(timeout)
+    if t.is_alive():
+        _WORKER["hung"] = True
+        raise PredictTimeout(timeout_reason(timeout))
+    if "error" in box:
+        raise box["error"]
+    return box.get("value")
+
+
+def timeout_reason(timeout: float) -> str:
+    """The reason recorded for a sample whose predict timed out: "timed out after 120 s"."""
+    return f"timed out after {timeout:g} s"
+
+
 def run_method(method, depth, camera, exec_cfg, polytopes, truth: tuple[str, np.ndarray] | None = None,
-               prediction=None):
+               prediction=None, timeout: float | None = None):
     """Z-compensation → method → shift back → AVPP for one image. `prediction`: a pose already
-    predicted on the (compensated) image by a batched call, or an Exception it raised."""
+    predicted on the (compensated) image by a batched call, or an Exception it raised. `timeout`:
+    seconds the method's call may take (`call_with_timeout`); past it the sample is a failure with
+    the reason "timed out after N s"."""
     from graspbench.execution import (Execution, avpp, depth_points, orthonormalize, restore_z, validate_pose,
                                       z_compensate)
     from graspbench.methods.base import GroundTruthMethod
@@ -293,12 +415,15 @@ def run_method(method, depth, camera, exec_cfg, polytopes, truth: tuple[str, np.
             image, shift = z_compensate(depth, z_target(method, exec_cfg))
         if prediction is None:
             if isinstance(method, GroundTruthMethod):
-                prediction = method.predict_with_truth(image, camera, truth[0], truth[1])
+                prediction = call_with_timeout(lambda: method.predict_with_truth(image, camera, truth[0], truth[1]),
+                                               timeout)
             else:
-                prediction = method.predict(image, camera)
+                prediction = call_with_timeout(lambda: method.predict(image, camera), timeout)
         if isinstance(prediction, BaseException):
             raise prediction
         T = np.asarray(prediction, dtype=np.float64) if prediction is not None else None
+    except PredictTimeout as exc:
+        return Execution("failed", str(exc), z_shift=shift)
     except Exception as exc:  # the method's fault: recorded, the run goes on
         return Execution("failed", f"the method raised {type(exc).__name__}: {exc}"[:500], z_shift=shift)
     why = validate_pose(T)
@@ -316,7 +441,7 @@ def run_method(method, depth, camera, exec_cfg, polytopes, truth: tuple[str, np.
 
 
 # ---------------------------------------------------------------------- worker state
-_WORKER: dict[str, Any] = {"context": None, "objects": {}, "notify": None}
+_WORKER: dict[str, Any] = {"context": None, "objects": {}, "notify": None, "hung": False}
 
 
 class _Context:
@@ -371,40 +496,54 @@ def _close_objects() -> None:
 
 def evaluate_chunk(job: dict[str, Any]) -> dict[str, Any]:
     """Evaluate samples [start, stop) of one object (any process). Returns the chunk dict
-    `{"key", "object", "start", "stop", "records", "seconds"}`."""
+    `{"key", "object", "start", "stop", "records", "seconds", "predict_timeout", "timed_out",
+    "worker_hung"}`: `timed_out` the sample indices whose predict exceeded `job["predict_timeout"]`
+    (seconds; None: no limit), `worker_hung` whether a timed-out call is still running in this process.
+    `job["exit_if_hung"]` (Ray): a process left hung by an earlier unit exits instead of running this one,
+    so that Ray runs it on a fresh worker."""
     from graspbench.execution import z_compensate
     from graspbench.methods.base import GroundTruthMethod
 
+    if job.get("exit_if_hung") and _WORKER.get("hung"):
+        os._exit(75)  # a hung predict thread lives on in this process: let the backend replace it
     t0 = time.perf_counter()
     ctx = _context(job)
     ev = _object(ctx, job["object"])
     ks = list(range(job["start"], job["stop"]))
     views = [ev.view(k) for k in ks]
     method = ctx.method
+    timeout = job.get("predict_timeout")
     predictions: list[Any] = [None] * len(ks)
     batch_error = None
     if not isinstance(method, GroundTruthMethod) and type(method).predict_batch is not _base_predict_batch():
         # one batched forward pass (the DCNN); a failure falls back to one call per image, and is
-        # recorded in the chunk (the run says it once and counts it in provenance.json)
+        # recorded in the chunk (the run says it once and counts it in provenance.json); a batch that
+        # times out fails every sample of the chunk (calling predict per image would hang again)
         try:
             use_z = wants_z_compensation(method, ctx.exec_cfg)
             target = z_target(method, ctx.exec_cfg)
             images = np.stack([z_compensate(d, target)[0] if use_z else d for _, d in views])
-            out = np.asarray(method.predict_batch(images, ctx.camera))
+            out = np.asarray(call_with_timeout(lambda: method.predict_batch(images, ctx.camera), timeout))
             if out.shape == (len(ks), 4, 4):
                 predictions = list(out)
             else:
                 batch_error = f"returned an array of shape {out.shape}, expected {(len(ks), 4, 4)}"
+        except PredictTimeout as exc:
+            predictions = [exc] * len(ks)
         except Exception as exc:  # noqa: BLE001 - the method's fault; per-image calls give each sample its own
             batch_error = f"raised {type(exc).__name__}: {exc}"[:500]
         if batch_error is not None:
             predictions = [None] * len(ks)
             batch_error = f"{type(method).__name__}.predict_batch {batch_error}"
     records = []
+    timed_out = []
     notify = _WORKER.get("notify")
     for k, (T_cam_obj, depth), pred in zip(ks, views, predictions):
         ts = time.perf_counter()
-        ex = run_method(method, depth, ctx.camera, ctx.exec_cfg, ctx.polytopes, (ev.name, T_cam_obj), pred)
+        ex = run_method(method, depth, ctx.camera, ctx.exec_cfg, ctx.polytopes, (ev.name, T_cam_obj), pred, timeout)
+        if isinstance(pred, PredictTimeout) or (ex.status == "failed" and timeout is not None
+                                                and ex.reason == timeout_reason(timeout)):
+            timed_out.append(k)
         rec = ev.execute_and_score(k, T_cam_obj, depth, ex)
         rec["seconds"] = round(time.perf_counter() - ts, 4)
         records.append(rec)
@@ -412,7 +551,8 @@ def evaluate_chunk(job: dict[str, Any]) -> dict[str, Any]:
             notify(1)
     return {"format_version": FORMAT_VERSION, "key": job["run_key"], "object": job["object"], "start": job["start"],
             "stop": job["stop"], "records": records, "seconds": round(time.perf_counter() - t0, 3),
-            "predict_batch_error": batch_error}
+            "predict_batch_error": batch_error, "predict_timeout": timeout, "timed_out": timed_out,
+            "worker_hung": bool(_WORKER.get("hung"))}
 
 
 def _base_predict_batch():
@@ -429,8 +569,9 @@ def _worker_init(env: dict[str, str], q) -> None:
 # ---------------------------------------------------------------------- a run
 @dataclass
 class EvalProgress:
-    """What a progress callback gets: samples done (in total, and newly this run), of `total`, and the
-    rate of new samples per second since the start."""
+    """What a progress callback gets: samples on disk (`done`: in finished chunk files, of `total`),
+    samples computed by this run (`new`; `running`: those whose chunk is not written yet), and the rate
+    of new samples per second since the start."""
 
     kind: str
     done: int
@@ -438,6 +579,7 @@ class EvalProgress:
     new: int
     seconds: float
     object: str | None = None
+    running: int = 0  # samples computed but not yet on disk (their chunk is not finished)
 
     @property
     def rate(self) -> float:
@@ -457,6 +599,8 @@ class EvalResult:
     kept_samples: int
     seconds: float
     provenance: dict[str, Any] = field(default_factory=dict)
+    failures: dict[str, Any] = field(default_factory=dict)  # failure_summary of the run's records
+    all_failed: bool = False  # every sample failed: no table1.* written, no leaderboard row
 
 
 def method_fingerprint(method, objects=()) -> str:
@@ -484,7 +628,7 @@ CODE_MODULES = ("views.py", "render.py", "transforms.py", "evaluation.py", "exec
                 "objects/decompose.py", "objects/mesh.py", "objects/mjcf.py", "objects/procedural.py",
                 "objects/spec.py", "objects/ycb.py")
 CHUNK_FUNCTIONS = ("view_rng", "robustness_seed", "ObjectEvaluator", "empty_protocol_scores", "wants_z_compensation", "z_target",
-                   "run_method", "evaluate_chunk")
+                   "call_with_timeout", "timeout_reason", "run_method", "evaluate_chunk")
 #: The DCNN's inference code (graspbench.methods.dcnn loads it), hashed with its method.
 DCNN_MODULES = ("model/config.py", "model/dcnn.py", "model/infer.py", "model/checkpoint.py")
 
@@ -539,7 +683,7 @@ def evaluation_key(task, method_spec: str, fingerprint: str, code: str | None = 
     protocols = [p.to_dict() for p in EvaluationConfig.for_task(task).quality_protocols()]
     part = {"hand": c["hand"], "hand_hash": hand_hash_of(c["hand"]), "eval": c["objects"]["eval"], "camera": c["camera"], "dataset": c["dataset"],
             "planner": c["planner"], "evaluation": {k: v for k, v in (c.get("evaluation") or {}).items()
-                                                    if k not in ("bootstrap", "examples", "chunk_size")},
+                                                    if k not in ("bootstrap", "examples", *NOT_RESULT_KEYS)},
             "execution": c.get("execution") or {}, "method": method_spec, "fingerprint": fingerprint,
             "format": FORMAT_VERSION, "protocols": protocols, "code": code or code_version(),
             "objects": content_hashes(c["objects"]["eval"])}
@@ -558,14 +702,23 @@ def chunk_path(folder: Path, obj: str, start: int) -> Path:
     return folder / "chunks" / f"{obj}-{start:04d}.json"
 
 
-def read_chunk(path: Path, key: str) -> dict[str, Any] | None:
-    """A finished chunk of this run, or None (missing, corrupt, or from another configuration)."""
+def read_chunk(path: Path, key: str, predict_timeout: float | None = None) -> dict[str, Any] | None:
+    """A finished chunk of this run, or None (missing, corrupt, or from another configuration).
+
+    The predict timeout is not part of the key (it changes no record of a method that answers in
+    time): a chunk whose samples all answered is kept whatever the timeout; one with timed-out samples
+    is kept only when this run's `predict_timeout` is no longer than the one it ran under (a longer
+    limit might let them answer, so they are recomputed)."""
     try:
         c = json.loads(path.read_text())
     except (OSError, ValueError):
         return None
     if not isinstance(c, dict) or c.get("key") != key or len(c.get("records", [])) != c.get("stop", 0) - c.get("start", 0):
         return None
+    if c.get("timed_out"):
+        was = c.get("predict_timeout")
+        if predict_timeout is None or (was is not None and predict_timeout > float(was)):
+            return None
     return c
 
 
@@ -595,36 +748,52 @@ def versions() -> dict[str, str]:
 
 def evaluate(task, method_spec: str = "dcnn", *, workers: int | None = None, method=None,
              progress: Callable[[EvalProgress], None] | None = None, max_chunks: int | None = None,
-             command: str | None = None, write_results: bool = True, backend=None) -> EvalResult:
+             command: str | None = None, write_results: bool = True, backend=None,
+             predict_timeout: float | None = None) -> EvalResult:
     """Run (or resume) the evaluation of `method_spec` on `task`; write the results folder.
+
+    Where: `results/<run>/<method>/` and `data/evaluations/<run>/<method>/` with <run> the task's
+    name when `task` is its task file as written, else "<task>~<hash12>" (`run_identity`: a subset of
+    objects, other samples or copies never write into the task's folders). `write_results=False`:
+    nothing under the results folder changes (the chunks are still kept for resuming).
 
     `method`: an already built GraspMethod instead of loading `method_spec` (tests; used in-process
     only on the local backend: workers=1; on Ray it is pickled and sent to the workers). `max_chunks`:
     stop after that many new chunks (tests of resumption; the table is then not written and `table`
     is empty). `backend`: where chunks run — "local" (default: `workers` processes), "ray", or a
     `graspbench.workunits.Backend` (e.g. a RayBackend with an address); connected before anything is
-    written, so an unreachable cluster leaves no output."""
+    written, so an unreachable cluster leaves no output. `predict_timeout`: seconds (default: the
+    task's [evaluation] predict_timeout, 120 s).
+
+    When every sample failed, the table is computed (`table`) but table1.* is not written (an old one
+    there is removed, so the leaderboard has no row for it) and `all_failed` is set; samples.csv and
+    provenance.json say why."""
     from graspbench.methods.registry import load_method, method_slug
     from graspbench.workunits import make_backend
 
     t0 = time.perf_counter()
     cfg = EvaluationConfig.for_task(task)
+    if predict_timeout is not None:
+        if not (isinstance(predict_timeout, (int, float)) and 0 < predict_timeout < float("inf")):
+            raise EvaluationError(f"--predict-timeout must be a number of seconds > 0, got {predict_timeout!r}")
+        cfg = replace(cfg, predict_timeout=float(predict_timeout))
     slug = method_slug(method_spec)
     method = method or load_method(method_spec, task)
     fp = method_fingerprint(method, task.config["objects"]["eval"])
     code = code_version(method)
     key = evaluation_key(task, method_spec, fp, code)
-    folder = results_folder(task.name, slug)
-    work = work_dir(task.name, slug)
+    ident = run_identity(task)
+    folder = results_folder(ident.name, slug)
+    work = work_dir(ident.name, slug)
     workers = max(1, int(workers)) if workers is not None else max(1, min(os.cpu_count() or 1, 8))
     be = make_backend(backend, workers)
     if be.name != "local":
         be.start()  # an unreachable cluster fails here, before any folder is made
         workers = be.workers
     try:
-        with folder_lock(folder), folder_lock(work):
+        with folder_lock(work), (folder_lock(folder) if write_results else _no_lock()):
             return _evaluate_locked(task, method_spec, method, cfg, key, fp, folder, work, workers, progress,
-                                    max_chunks, command, write_results, t0, be)
+                                    max_chunks, command, write_results, t0, be, ident)
     except LockedError as exc:
         raise EvaluationError(f"{exc}; wait for it to finish (two runs on one results folder would corrupt it)") from exc
     finally:
@@ -632,17 +801,39 @@ def evaluate(task, method_spec: str = "dcnn", *, workers: int | None = None, met
             be.close()
 
 
+class _no_lock:
+    """A context manager that does nothing (write_results=False: the results folder is not touched)."""
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        pass
+
+
+def failure_summary(records: list[dict[str, Any]], top: int = 3) -> dict[str, Any]:
+    """`{"failed": n, "samples": N, "reasons": [[reason, count], ...]}`: the samples whose method
+    failed (status "failed": raised, NaN, not a rotation, timed out) and the `top` commonest reasons."""
+    from collections import Counter
+
+    failed = [r for r in records if r.get("status") != "ok"]
+    reasons = Counter(str(r.get("reason") or "?")[:200] for r in failed)
+    return {"failed": len(failed), "samples": len(records),
+            "reasons": [[why, n] for why, n in sorted(reasons.items(), key=lambda x: (-x[1], x[0]))[:top]]}
+
+
 def _evaluate_locked(task, method_spec, method, cfg, key, fp, folder, work, workers, progress, max_chunks, command,
-                     write_results, t0, be=None) -> EvalResult:
+                     write_results, t0, be=None, ident=None) -> EvalResult:
     from graspbench.hands.registry import hand_hash_of
 
+    ident = ident or run_identity(task)
     objects = list(task.config["objects"]["eval"])
     plan = [(o, s, min(s + cfg.chunk_size, cfg.samples_per_object))
             for o in objects for s in range(0, cfg.samples_per_object, cfg.chunk_size)]
     chunks: dict[tuple[str, int], dict[str, Any]] = {}
     todo = []
     for o, s, e in plan:
-        c = read_chunk(chunk_path(work, o, s), key)
+        c = read_chunk(chunk_path(work, o, s), key, cfg.predict_timeout)
         if c is not None and c["stop"] == e:
             chunks[(o, s)] = c
         else:
@@ -651,18 +842,21 @@ def _evaluate_locked(task, method_spec, method, cfg, key, fp, folder, work, work
         stray.unlink(missing_ok=True)
     total = len(objects) * cfg.samples_per_object
     kept = sum(len(c["records"]) for c in chunks.values())
-    state = {"done": kept, "new": 0}
+    # done: samples on disk (chunk files); new: samples computed by this run so far (workers report
+    # them as they go, before their chunk is written); running: of those, not on disk yet
+    state = {"done": kept, "new": 0, "running": 0}
     t_start = time.perf_counter()
 
     def emit(kind: str, obj: str | None = None) -> None:
         if progress:
-            progress(EvalProgress(kind, state["done"], total, state["new"], time.perf_counter() - t_start, obj))
+            progress(EvalProgress(kind, state["done"], total, state["new"], time.perf_counter() - t_start, obj,
+                                  max(0, state["running"])))
 
     if max_chunks is not None:
         todo = todo[: max(0, int(max_chunks))]
     run_key = key
     jobs = [{"run_key": run_key, "task_path": str(task.path), "task_name": task.name, "task_config": task.config,
-             "method": method_spec, "object": o, "start": s, "stop": e}
+             "method": method_spec, "object": o, "start": s, "stop": e, "predict_timeout": cfg.predict_timeout}
             for o, s, e in todo]
 
     said: list[str] = []
@@ -670,6 +864,9 @@ def _evaluate_locked(task, method_spec, method, cfg, key, fp, folder, work, work
     def finished(c: dict[str, Any]) -> None:
         atomic_write_json(chunk_path(work, c["object"], c["start"]), c)
         chunks[(c["object"], c["start"])] = c
+        n = len(c["records"])
+        state["done"] += n
+        state["running"] -= n
         if c.get("predict_batch_error") and not said:  # once per run: the count is in provenance.json
             said.append(c["predict_batch_error"])
             import warnings
@@ -678,6 +875,10 @@ def _evaluate_locked(task, method_spec, method, cfg, key, fp, folder, work, work
                           f"{c['stop'] - 1}); falling back to one predict call per image for every chunk where it "
                           "fails (counted in provenance.json: predict_batch_failures)", RuntimeWarning, stacklevel=2)
         emit("chunk", c["object"])
+
+    def counted(n: int) -> None:
+        state["new"] += n
+        state["running"] += n
 
     emit("start")
     local = be is None or be.name == "local"
@@ -688,8 +889,7 @@ def _evaluate_locked(task, method_spec, method, cfg, key, fp, folder, work, work
         select_backend()
 
         def notify(n: int) -> None:
-            state["done"] += n
-            state["new"] += n
+            counted(n)
             emit("sample")
 
         _WORKER["notify"] = notify
@@ -702,16 +902,21 @@ def _evaluate_locked(task, method_spec, method, cfg, key, fp, folder, work, work
             _close_objects()
             _WORKER["context"] = None
     elif jobs and local:
-        _run_pool(jobs, workers, state, finished, emit)
+        _run_pool(jobs, workers, counted, finished, emit)
     elif jobs:
-        _run_units(be, jobs, task, method, state, finished, emit)
+        _run_units(be, jobs, task, method, counted, finished, emit)
     complete = len(chunks) == len(plan)
     if not complete or not write_results:
         return EvalResult(folder, {}, {}, state["new"], kept, time.perf_counter() - t0)
     records = [r for o, s, _ in plan for r in chunks[(o, s)]["records"]]
     compute = sum(c.get("seconds", 0.0) for c in chunks.values())
+    failures = failure_summary(records)
+    timed_out = sum(len(c.get("timed_out") or []) for c in chunks.values())
     meta = {
-        "task": task.name, "task_file": _rel(task.path), "task_hash": task.hash, "method": method_spec,
+        "task": ident.name, "task_name": task.name, "task_file": _rel(task.path), "task_hash": task.hash,
+        "as_written": ident.as_written, "differs_from_task_file": list(ident.differences),
+        "objects": list(objects), "n_objects": len(objects), "method": method_spec,
+        "method_name": method_label(method, method_spec),
         "hand": task.config["hand"], "hand_hash": hand_hash_of(task.config["hand"]),
         "method_description": _portable(method.describe()), "method_fingerprint": fp, "evaluation_key": key,
         "code_version": code_version(method),
@@ -723,10 +928,13 @@ def _evaluate_locked(task, method_spec, method, cfg, key, fp, folder, work, work
                            "from": "the method's training depth" if getattr(method, "training_depth", None) is not None
                            else "[execution] distance"},
         "commit": git_commit(), "versions": versions(),
-        "command": command or run_command(task, method_spec),
+        "command": command or run_command(task, method_spec, ident),
         "predict_batch_failures": sum(1 for c in chunks.values() if c.get("predict_batch_error")),
         "predict_batch_error": next((c["predict_batch_error"] for c in chunks.values() if c.get("predict_batch_error")),
                                     None),
+        "predict_timeout": cfg.predict_timeout, "timed_out_samples": timed_out,
+        "failed_samples": failures["failed"], "failure_reasons": failures["reasons"],
+        "all_failed": bool(records) and failures["failed"] == len(records),
         "chunks": len(chunks),
         "seconds": round(compute, 1), "wall_seconds_this_run": round(time.perf_counter() - t0, 1),
         "workers": workers, "backend": be.name if be is not None else "local",
@@ -734,13 +942,39 @@ def _evaluate_locked(task, method_spec, method, cfg, key, fp, folder, work, work
         "date": time.strftime("%Y-%m-%d"),
     }
     files = write_results_folder(folder, records, objects, cfg, meta, task)
-    return EvalResult(folder, files.pop("_table"), files, state["new"], kept, time.perf_counter() - t0, meta)
+    return EvalResult(folder, files.pop("_table"), files, state["new"], kept, time.perf_counter() - t0, meta,
+                      failures, meta["all_failed"])
 
 
-def run_command(task, method_spec: str) -> str:
-    """The `python -m graspbench run` command line that reproduces a run of `method_spec` on `task`."""
+def method_label(method, method_spec: str) -> str:
+    """The name a run is shown under (table titles, leaderboard; recorded as `method_name`): a plug-in's
+    (`package.module:Class`) `name` attribute — its class's own, else the class name, as
+    `load_method` sets it — and the spec of a built-in (`dcnn`, `dcnn:CHECKPOINT`, `oracle`, ...)."""
+    from graspbench.methods.registry import BUILTIN
+
+    name = getattr(method, "name", None)
+    if ":" in method_spec and not method_spec.startswith("dcnn:") and method_spec not in BUILTIN \
+            and isinstance(name, str) and name.strip():
+        return name.strip()
+    return method_spec
+
+
+def run_command(task, method_spec: str, ident: RunIdentity | None = None) -> str | None:
+    """The `python -m graspbench run` command line that reproduces a run of `method_spec` on `task`:
+    `--objects` for a subset of the evaluation objects; None when the run differs from its task file
+    in anything else (made through the Python API with overrides: no command reproduces it)."""
+    ident = ident or run_identity(task)
+    extra = ""
+    if not ident.as_written:
+        if set(ident.differences) != {"objects.eval"}:
+            return None
+        extra = " --objects " + " ".join(ident.objects)
     base, _, hand = task.name.partition("@")
-    return f"python -m graspbench run --task {base}" + (f" --hand {hand}" if hand else "") + f" --method {method_spec}"
+    where = base
+    if task.path.resolve() != (paths.tasks_dir() / f"{base}.toml").resolve():
+        where = _rel(task.path)  # a task file elsewhere: its path
+    return (f"python -m graspbench run --task {where}" + (f" --hand {hand}" if hand else "") + extra
+            + f" --method {method_spec}")
 
 
 def _exec_config(task):
@@ -763,12 +997,24 @@ def _rel(p) -> str:
 
 def write_results_folder(folder: Path, records: list[dict], objects: list[str], cfg: EvaluationConfig, meta: dict,
                          task) -> dict[str, Any]:
-    """table1.md/.csv/.json, samples.csv, provenance.json and examples.png; then the leaderboard."""
-    from graspbench import leaderboard, report
+    """table1.md/.csv/.json, samples.csv, provenance.json and examples.png; then the leaderboard.
+    With `meta["all_failed"]`: only samples.csv and provenance.json (table1.* and examples.png removed)."""
+    from graspbench import report
 
     table = report.aggregate(records, seed=cfg.seed, n_boot=cfg.bootstrap, objects=objects, protocols=cfg.protocols)
-    title = f"Table I — task `{meta['task']}`, method `{meta['method']}`"
-    files: dict[str, Any] = dict(report.write_table(folder, table, title=title, meta=meta))
+    title = f"Table I — task `{meta['task']}`, method `{meta.get('method_name') or meta['method']}`"
+    files: dict[str, Any] = {}
+    if meta.get("all_failed"):
+        # every sample failed: no table, and no stale one from an earlier run either (no leaderboard row)
+        for name in ("table1.json", "table1.csv", "table1.md", "examples.png"):
+            (folder / name).unlink(missing_ok=True)
+        files["samples"] = write_samples_csv(folder / "samples.csv", records, cfg.protocols)
+        atomic_write_json(folder / "provenance.json", meta)
+        files["provenance"] = folder / "provenance.json"
+        _rebuild_leaderboard()
+        files["_table"] = table
+        return files
+    files.update(report.write_table(folder, table, title=title, meta=meta))
     files["samples"] = write_samples_csv(folder / "samples.csv", records, cfg.protocols)
     atomic_write_json(folder / "provenance.json", meta)
     files["provenance"] = folder / "provenance.json"
@@ -778,14 +1024,20 @@ def write_results_folder(folder: Path, records: list[dict], objects: list[str], 
         import warnings
 
         warnings.warn(f"{folder}: examples.png not drawn: {type(exc).__name__}: {exc}")
+    _rebuild_leaderboard()
+    files["_table"] = table
+    return files
+
+
+def _rebuild_leaderboard() -> None:
+    from graspbench import leaderboard
+
     try:
         leaderboard.rebuild()
     except Exception as exc:
         import warnings
 
         warnings.warn(f"leaderboard not rebuilt: {type(exc).__name__}: {exc}")
-    files["_table"] = table
-    return files
 
 
 SAMPLE_COLUMNS = ("object", "sample_index", "status", "valid", "avpp_needed", "avpp_distance", "z_shift",
@@ -842,18 +1094,17 @@ def _examples(folder: Path, records: list[dict], task, cfg: EvaluationConfig) ->
             r.close()
 
 
-def _run_pool(jobs, workers: int, state, finished, emit) -> None:
+def _run_pool(jobs, workers: int, counted, finished, emit) -> None:
+    """The chunks on `workers` local processes; a worker left hung by a timed-out predict is replaced
+    after its chunk (`worker_hung`)."""
     from graspbench.parallel import run_pool
     from graspbench.render import select_backend
 
-    def counted(n: int) -> None:
-        state["done"] += n
-        state["new"] += n
-
-    run_pool(evaluate_chunk, jobs, workers, select_backend(), _worker_init, finished, counted, lambda: emit("sample"))
+    run_pool(evaluate_chunk, jobs, workers, select_backend(), _worker_init, finished, counted, lambda: emit("sample"),
+             replace=lambda c: bool(c.get("worker_hung")))
 
 
-def _run_units(be, jobs, task, method, state, finished, emit) -> None:
+def _run_units(be, jobs, task, method, counted, finished, emit) -> None:
     """The chunks on a remote backend (Ray): the hand, the evaluation objects (asset folders and
     convex decompositions) and the method (pickled once, what `evaluate` loaded) travel with the units;
     workers write nothing, `finished` writes each chunk here."""
@@ -866,11 +1117,7 @@ def _run_units(be, jobs, task, method, state, finished, emit) -> None:
     ship = Shipment(shared={"method_object": method})
     ship_hand(ship, task.config["hand"])
     ship_objects(ship, objects)
-
-    def counted(n: int) -> None:
-        state["done"] += n
-        state["new"] += n
-
+    jobs = [{**j, "exit_if_hung": True} for j in jobs]  # a worker a timed-out predict left hung exits (Ray retries)
     be.map(evaluate_chunk, jobs, finished=finished, counted=counted, count=lambda c: len(c["records"]),
            tick=lambda: emit("sample"), env=backend_env(select_backend()), ship=ship)
 

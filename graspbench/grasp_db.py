@@ -238,11 +238,21 @@ def _stack(grasps: list[dict[str, Any]], n_joints: int) -> dict[str, np.ndarray]
     return A
 
 
+def replan_advice(path: str | Path) -> str:
+    """What to do about a database that cannot be used, in commands that exist wherever the error is
+    seen (`run` has no --force): delete it (the next `run` or `plan` plans it again), or replace it with
+    `python -m graspbench plan --objects OBJ --hand HAND --force` (OBJ, HAND from its path
+    data/grasps/HAND/OBJ.npz)."""
+    path = Path(path)
+    return (f"delete it (the next `run` or `plan` plans it again), or replace it now: python -m graspbench plan "
+            f"--objects {path.stem} --hand {path.parent.name} --force (with the task's --seed, --grasps, --preset)")
+
+
 def read_db(path: str | Path) -> GraspDatabase:
     """Load and verify a database file. Raises GraspDatabaseError naming `path` if it is missing,
     unreadable (truncated, not a zip), of an unknown format version, or fails its checksum."""
     path = Path(path)
-    advice = "delete it, or pass --force to plan it again from scratch"
+    advice = replan_advice(path)
     if not path.is_file():
         raise GraspDatabaseError(f"{path}: no grasp database here")
     try:

@@ -21,9 +21,9 @@ from graspbench.report import PAPER_HAND, FC_FOOTNOTE, PAPER_MEAN, protocol_valu
 PAPER_NAME = "paper (Schmidt et al. 2018)"
 # Tasks whose objects and protocol are the paper's, so the paper's mean belongs beside them.
 PAPER_TASKS = ("table1", "table1-quick")
-HEADER = ["task", "hand", "method", "protocol", "samples/object", "perturbations", "valid", "avg force closure", "fc lo",
+HEADER = ["task", "hand", "method", "protocol", "objects", "samples/object", "perturbations", "valid", "avg force closure", "fc lo",
           "fc hi", "avg force closure (colliding left out)", "quality", "avpp", "nominal fc", "epsilon", "failures",
-          "r vs paper (fc)", "protocols", "commit", "date"]
+          "r vs paper (fc)", "protocols", "as written", "commit", "date"]
 # Per protocol P (columns "P: <metric>"), after HEADER in the CSV; the Markdown's second table.
 PROTOCOL_FIELDS = (("avg force closure", "force_closure"), ("avg force closure (colliding left out)",
                                                              "force_closure_valid"),
@@ -41,7 +41,9 @@ def _row(path: Path, root: Path) -> dict[str, Any]:
     names = table_protocols(t, meta)
     task = str(meta.get("task", task_dir))
     row = {
-        "task": task, "hand": hand_of(task, meta), "method": str(meta.get("method", method_dir)), "protocol": names[0],
+        "task": task, "hand": hand_of(task, meta), "method": str(meta.get("method_name") or meta.get("method", method_dir)),
+        "protocol": names[0], "objects": meta.get("n_objects", len(t.get("objects") or []) or None),
+        "as written": meta.get("as_written", True),  # runs made before it was recorded were their task files
         "samples/object": meta.get("samples_per_object"), "perturbations": meta.get("perturbations"),
         "valid": m.get("valid"), "avg force closure": m.get("force_closure"), "fc lo": ci[0], "fc hi": ci[1],
         "avg force closure (colliding left out)": m.get("force_closure_valid"),
@@ -84,7 +86,8 @@ def collect(results_root: Path) -> list[dict[str, Any]]:
             warnings.warn(f"leaderboard: skipping {path}: {exc}")
     for task in sorted({r["task"] for r in rows} & set(PAPER_TASKS)):
         fc = PAPER_MEAN["force_closure"]  # one number; the paper does not say which denominator (both shown)
-        rows.append({"task": task, "hand": "armar3_right", "method": PAPER_NAME, "protocol": "simox", "samples/object": 256,
+        rows.append({"task": task, "hand": "armar3_right", "method": PAPER_NAME, "protocol": "simox", "objects": 19,
+                     "as written": True, "samples/object": 256,
                      "perturbations": 300, "valid": PAPER_MEAN["valid"], "avg force closure": fc,
                      "fc lo": None, "fc hi": None, "avg force closure (colliding left out)": fc,
                      "quality": PAPER_MEAN["quality"], "avpp": PAPER_MEAN["avpp"], "nominal fc": None,
@@ -115,7 +118,8 @@ def protocol_columns(rows: list[dict[str, Any]]) -> list[str]:
 
 
 def markdown(rows: list[dict[str, Any]]) -> str:
-    header = ["task", "hand", "method", "protocol", "samples/object", "perturbations", "valid", "avg force closure (95% CI)",
+    header = ["task", "hand", "method", "protocol", "objects", "samples/object", "perturbations", "valid",
+              "avg force closure (95% CI)",
               "avg FC, colliding copies left out", "quality", "AVPP necessary", "nominal FC", "classical ε", "failures",
               "r vs paper", "commit", "date"]
     lines = ["# Leaderboard", "",
@@ -124,7 +128,9 @@ def markdown(rows: list[dict[str, Any]]) -> str:
              "table is each run's headline protocol (column `protocol`); the second sets every protocol a run "
              "scored side by side, on the same executed grasps. Average Force Closure has two denominators: "
              "displaced copies that start in collision counted as failures, or left out. `r vs paper`: Pearson r of the "
-             "run's per-object force closure (simox, colliding copies = failures) with the paper's Table I.", "",
+             "run's per-object force closure (simox, colliding copies = failures) with the paper's Table I. "
+             "‡: not the task file as written (a subset of its objects, other samples or copies: "
+             "results/<task>~<hash>/).", "",
              "| " + " | ".join(header) + " |", "|" + "|".join(["---"] * 4 + ["---:"] * (len(header) - 4)) + "|"]
     paper_mark = lambda r: " †" if r["method"] == PAPER_NAME else ""  # noqa: E731
     for r in rows:
@@ -132,7 +138,8 @@ def markdown(rows: list[dict[str, Any]]) -> str:
         if r["fc lo"] is not None and r["fc hi"] is not None:
             fc += f" [{100 * r['fc lo']:.1f}–{100 * r['fc hi']:.1f}%]"
         fcv = r.get("avg force closure (colliding left out)")
-        cells = [r["task"], r["hand"], r["method"], r.get("protocol") or "–",
+        cells = [r["task"] + ("" if r.get("as written", True) else " ‡"), r["hand"], r["method"], r.get("protocol") or "–",
+                 "–" if r.get("objects") is None else str(r["objects"]),
                  "–" if r["samples/object"] is None else str(r["samples/object"]),
                  "–" if r["perturbations"] is None else str(r["perturbations"]), _pct(r["valid"]), fc,
                  ("not recorded" if fcv is None else _pct(fcv) + paper_mark(r)),

@@ -14,11 +14,12 @@ from typing import Any, Callable
 
 def run_pool(fn: Callable[[Any], Any], jobs: list, workers: int, backend: str,
              initializer: Callable[[dict[str, str], Any], None], finished: Callable[[Any], None],
-             counted: Callable[[int], None], tick: Callable[[], None], every: float = 0.5) -> None:
+             counted: Callable[[int], None], tick: Callable[[], None], every: float = 0.5,
+             replace: Callable[[Any], bool] | None = None) -> None:
     """Run `fn(job)` for every job on `workers` spawned processes (GL backend `backend`); see
-    `graspbench.workunits.LocalBackend.map`."""
+    `graspbench.workunits.LocalBackend.map` (`replace(result)`: retire the worker that returned it)."""
     from graspbench.render import backend_env
     from graspbench.workunits import LocalBackend
 
     LocalBackend(workers).map(fn, jobs, finished=finished, counted=counted, tick=tick, initializer=initializer,
-                              env=backend_env(backend), every=every)
+                              env=backend_env(backend), every=every, replace=replace)

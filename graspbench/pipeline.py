@@ -131,8 +131,10 @@ def stage_train(task) -> str:
     return f"trained {dcnn_checkpoint(task)!r}"
 
 
-def stage_evaluate(task, method: str, workers: int | None, command: str | None, backend=None) -> str:
-    """The Table I protocol (graspbench.benchmark.evaluate), with a progress line; resumes."""
+def stage_evaluate(task, method: str, workers: int | None, command: str | None, backend=None,
+                   predict_timeout: float | None = None, outcome: dict | None = None) -> str:
+    """The Table I protocol (graspbench.benchmark.evaluate), with a progress line; resumes. The
+    `EvalResult` is put in `outcome["result"]` (the run's exit status depends on it)."""
     from graspbench.benchmark import evaluate
 
     last = [0.0]
@@ -142,14 +144,29 @@ def stage_evaluate(task, method: str, workers: int | None, command: str | None, 
         if ev.kind in ("chunk", "sample") and now - last[0] > 10 or ev.kind == "start":
             last[0] = now
             left = ev.seconds_left
-            _log(f"  evaluate {method}: samples {ev.done}/{ev.total} ({ev.rate:.2f}/s"
+            _log(f"  evaluate {method}: samples {ev.done}/{ev.total} on disk"
+                 + (f" (+{ev.running} in progress)" if ev.running else "") + f" ({ev.rate:.2f}/s"
                  + (f", ~{left / 60:.1f} min left" if left == left else "") + ")")
 
-    r = evaluate(task, method, workers=workers, progress=progress, command=command, backend=backend)
+    r = evaluate(task, method, workers=workers, progress=progress, command=command, backend=backend,
+                 predict_timeout=predict_timeout)
+    if outcome is not None:
+        outcome["result"] = r
+    _log(f"  {failures_line(r.failures)}")
+    if r.all_failed:
+        return (f"every sample failed: no table and no leaderboard row written; the reasons are in "
+                f"{r.files['samples']} and {r.files['provenance']}")
     m = r.table["mean"]
     return (f"{r.new_samples} samples evaluated, {r.kept_samples} kept from an earlier run; mean over objects: valid "
             f"{m['valid']:.0%}, average force closure {m['force_closure']:.0%}, quality {m['quality']:.2f}, AVPP "
             f"{m['avpp']:.0%} -> {r.files['md']}")
+
+
+def failures_line(failures: dict) -> str:
+    """"failed samples: 3 of 12 (2× timed out after 1 s; 1× the method raised ...)" or "failed samples: 0 of 12"."""
+    n, total = failures.get("failed", 0), failures.get("samples", 0)
+    reasons = "; ".join(f"{c}× {why}" for why, c in failures.get("reasons", []))
+    return f"failed samples: {n} of {total}" + (f" (commonest reasons: {reasons})" if n else "")
 
 
 def needed_stages(task, method: str) -> list[str]:
@@ -171,26 +188,60 @@ def needed_stages(task, method: str) -> list[str]:
     return stages + ["evaluate"]
 
 
+ALL_FAILED_EXIT = 3  # `run`'s exit status when every evaluated sample failed
+
+
 def run_available_stages(task: str = "table1", method: str = "dcnn", workers: int | None = None,
                          command: str | None = None, backend=None, address: str | None = None,
-                         hand: str | None = None) -> int:
+                         hand: str | None = None, objects: list[str] | None = None,
+                         predict_timeout: float | None = None) -> int:
     """`python -m graspbench run`: every stage the task and method need, in order, each resuming.
     `hand`: run the task with another hand (`Task.with_hand`; results under results/<task>@<hand>/).
-    `backend`/`address`: where the plan, dataset and evaluation units run (graspbench.workunits)."""
+    `objects`: evaluate only these of the task's objects (any object names; the run is then not the
+    task as written and writes under results/<task>~<hash12>/, `graspbench.benchmark.run_identity`).
+    `predict_timeout`: seconds per predict (default: the task's [evaluation] predict_timeout, 120).
+    `backend`/`address`: where the plan, dataset and evaluation units run (graspbench.workunits).
+    Returns 0, or ALL_FAILED_EXIT (3) when every evaluated sample failed."""
     from graspbench.hands.registry import require_hand
     from graspbench.tasks import load_task
     from graspbench.workunits import make_backend
 
     t0 = time.perf_counter()
     spec = load_task(task, hand)
+    if objects:
+        spec = with_eval_objects(spec, objects)
     be = make_backend(backend, workers, address)  # an unknown backend or a missing Ray: one line, first
     require_hand(spec.config["hand"])  # a broken hand folder: its error, before anything runs
     needed_stages(spec, method)  # a dcnn with no model for this hand: its message, before anything runs
     _log(f"checks: {preflight(spec, method)}")
+    both = overlap(spec)
+    if both:
+        _log(f"warning: {len(both)} object(s) in both the training and the evaluation set of task {spec.name!r}: "
+             f"{', '.join(both)}; a model trained on them is not tested on unseen objects there")
     if be.name != "local":
         be.start()  # Ray: connect (or start a local cluster) once, before any stage writes
     with be:
-        return _run_stages(spec, method, workers, command, be, t0)
+        return _run_stages(spec, method, workers, command, be, t0, predict_timeout)
+
+
+def with_eval_objects(task, names: list[str]):
+    """`task` evaluated on `names` (`run --objects`): each must be a known object (GraspbenchError
+    naming `--objects` and the name otherwise)."""
+    from graspbench.errors import GraspbenchError
+    from graspbench.objects.registry import find_spec
+
+    resolved = []
+    for n in names:
+        try:
+            resolved.append(find_spec(n).name)
+        except GraspbenchError as exc:
+            raise GraspbenchError(f"--objects {n}: {exc}") from None
+    return task.with_overrides(objects={"eval": list(dict.fromkeys(resolved))})
+
+
+def overlap(task) -> list[str]:
+    """The objects in both the task's training and evaluation sets (sorted)."""
+    return sorted(set(task.config["objects"]["train"]) & set(task.config["objects"]["eval"]))
 
 
 def preflight(task, method: str) -> str:
@@ -215,19 +266,27 @@ def preflight(task, method: str) -> str:
             f"method {check_method(method, task)}")
 
 
-def _run_stages(spec, method: str, workers: int | None, command: str | None, be, t0: float) -> int:
+def _run_stages(spec, method: str, workers: int | None, command: str | None, be, t0: float,
+                predict_timeout: float | None = None) -> int:
+    from graspbench.benchmark import run_identity
+
     remote = be if be.name != "local" else None
+    ident = run_identity(spec)
     _log(f"graspbench run: task {spec.name!r} ({spec.path}, hash {spec.hash[:12]}), method {method!r}"
          + (f", backend {be.describe()}" if remote else ""))
+    if not ident.as_written:
+        _log(f"  not the task file as written ({', '.join(ident.differences)} differ): results go to "
+             f"results/{ident.name}/, the task's own folder is not touched")
     stages = needed_stages(spec, method)
     training = "dataset" in stages
     objects = list(dict.fromkeys(list(spec.config["objects"]["eval"])
                                  + (list(spec.config["objects"]["train"]) if training else [])))
+    outcome: dict = {}
     runners = {"hands": lambda: stage_hands(spec), "objects": lambda: stage_objects(workers, objects),
                "plan": lambda: stage_plan(spec, workers, objects, remote),
                "dataset": lambda: stage_dataset(spec, workers, remote),
                "train": lambda: stage_train(spec),
-               "evaluate": lambda: stage_evaluate(spec, method, workers, command, remote)}
+               "evaluate": lambda: stage_evaluate(spec, method, workers, command, remote, predict_timeout, outcome)}
     for i, stage in enumerate(stages, 1):
         t = time.perf_counter()
         _log(f"[{i}/{len(stages)}] {stage} ...")
@@ -235,6 +294,10 @@ def _run_stages(spec, method: str, workers: int | None, command: str | None, be,
         _log(f"[{i}/{len(stages)}] {stage}: done in {time.perf_counter() - t:.1f} s — {summary}")
     _log(f"site: {refresh_site()}")
     _log(f"finished {len(stages)} stage(s) in {time.perf_counter() - t0:.1f} s")
+    r = outcome.get("result")
+    if r is not None and r.all_failed:
+        _log(f"error: every sample of {method!r} failed ({failures_line(r.failures)}); exit status {ALL_FAILED_EXIT}")
+        return ALL_FAILED_EXIT
     return 0
 
 

@@ -627,8 +627,9 @@ class _ObjectState:
         problem = self._incompatible(db)
         if problem:
             if not force:
-                raise GraspDatabaseError(f"{self.path}: {problem}; pass --force to plan it again from scratch "
-                                         f"(its grasps are lost), or delete it")
+                from graspbench.grasp_db import replan_advice
+
+                raise GraspDatabaseError(f"{self.path}: {problem}; {replan_advice(self.path)} (its grasps are lost)")
             self.replaced_note = f" (replaced: {problem}, --force)"
             return
         if force:  # --force always plans again from attempt 0
@@ -786,6 +787,12 @@ class _ObjectState:
         if ext is not None and ext.min() <= 0.015:
             return f"likely too thin for the hand (thinnest side {ext.min() * 1000:.0f} mm; {share})"
         return f"hard for this hand ({share})"
+
+
+def _replan_advice(path) -> str:
+    from graspbench.grasp_db import replan_advice
+
+    return replan_advice(path)
 
 
 def plan_objects(
@@ -964,7 +971,7 @@ def _schedule(states: list[_ObjectState], hand: str, config: PlannerConfig, seed
                 if st.existing is not None and st.info is None:
                     problem = _info_mismatch(st.existing, info)
                     if problem and not st.force:
-                        finish(st, "failed", f"{st.path}: {problem}; pass --force to plan it again from scratch, or delete it")
+                        finish(st, "failed", f"{st.path}: {problem}; {_replan_advice(st.path)}")
                         continue
                     if problem:  # --force: start this object again from attempt 0 (the file is replaced)
                         st.restart(f" (replaced: {problem}, --force)")

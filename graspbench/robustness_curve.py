@@ -135,9 +135,12 @@ def load_grasps(task, method_spec: str, cfg: CurveConfig, *, recompute: bool = F
 
     slug = method_slug(method_spec)
     objects = list(cfg.objects or task.config["objects"]["eval"])
-    results = results_folder(task.name, slug)
+    # the run on exactly these objects (`run --objects`) when there is one, else the task's
+    own = curve_folder(task, method_spec, cfg).parent.name
+    name = own if (results_folder(own, slug) / "table1.json").is_file() else task.name
+    results = results_folder(name, slug)
     if not recompute:
-        chunk_dir = work_dir(task.name, slug) / "chunks"
+        chunk_dir = work_dir(name, slug) / "chunks"
         key = _results_meta(results).get("evaluation_key")
         records = []
         for path in sorted(chunk_dir.glob("*.json")) if chunk_dir.is_dir() else []:
@@ -351,7 +354,7 @@ def plot_curves(curves: list[dict[str, Any]], out: Path, *, title: str | None = 
 
 
 def write_curve(folder: Path, curve: dict[str, Any]) -> dict[str, Path]:
-    """`robustness_curve.json` and `robustness_curve.png` in `folder` (results/<task>/<method>/)."""
+    """`robustness_curve.json` and `robustness_curve.png` in `folder` (`curve_folder`)."""
     from graspbench.io import atomic_write_json
 
     folder = Path(folder)
@@ -371,16 +374,32 @@ def read_curve(path: Path) -> dict[str, Any]:
     return doc
 
 
-def run_curve(task, method_spec: str, cfg: CurveConfig | None = None, *, recompute: bool = False,
-              progress: Callable[[int, int], None] | None = None) -> tuple[dict[str, Any], dict[str, Path]]:
-    """Load the grasps, compute the curve, write it into results/<task>/<method>/."""
-    from graspbench.benchmark import results_folder
+def curve_folder(task, method_spec: str, cfg: CurveConfig) -> Path:
+    """Where a curve is written: results/<task>/<method>/ for the task's evaluation objects, else the
+    folder of the run on those objects, results/<task>~<hash12>/<method>/ (`graspbench.benchmark.
+    run_identity`), so a curve of a subset never replaces the task's."""
+    from graspbench.benchmark import results_folder, run_identity
     from graspbench.methods.registry import method_slug
 
+    run = task
+    if cfg.objects is not None and list(cfg.objects) != list(task.config["objects"]["eval"]):
+        try:
+            run = task.with_overrides(objects={"eval": list(cfg.objects)})
+        except GraspbenchError as exc:
+            raise CurveError(f"--objects: {exc}") from None
+    return results_folder(run_identity(run).name, method_slug(method_spec))
+
+
+def run_curve(task, method_spec: str, cfg: CurveConfig | None = None, *, recompute: bool = False,
+              progress: Callable[[int, int], None] | None = None) -> tuple[dict[str, Any], dict[str, Path]]:
+    """Load the grasps, compute the curve, write it into `curve_folder` (results/<task>/<method>/, or
+    results/<task>~<hash12>/<method>/ for a subset of the objects)."""
     cfg = cfg or CurveConfig()
+    folder = curve_folder(task, method_spec, cfg)
     source = load_grasps(task, method_spec, cfg, recompute=recompute)
     if not source.grasps:
         raise CurveError(f"{task.name}/{method_spec}: no valid grasps among the samples looked at")
     curve = compute_curve(task, method_spec, source, cfg, progress)
     curve["config"] = {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(cfg).items()}
-    return curve, write_curve(results_folder(task.name, method_slug(method_spec)), curve)
+    curve["objects"] = sorted({g.object for g in source.grasps})
+    return curve, write_curve(folder, curve)

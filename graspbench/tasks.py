@@ -379,6 +379,12 @@ class Task:
         the task file's own hand (then plain BASE, so the file's own results keep their paths)."""
         if hand is None or hand == self.config["hand"]:
             return self
+        if not isinstance(hand, str) or not hand or not (paths.hands_dir() / hand / "hand.toml").is_file():
+            known = sorted(p.name for p in paths.hands_dir().glob("*") if (p / "hand.toml").is_file())
+            close = difflib.get_close_matches(str(hand), known, n=3)
+            raise TaskError(f"--hand {hand!r}: no such hand in the hand registry {paths.hands_dir()} (a folder with a "
+                            f"hand.toml; known: {', '.join(known)})" + (f"; did you mean {', '.join(close)}?" if close else "")
+                            + "; see `python -m graspbench hands list`")
         raw = json.loads(json.dumps(self.config))
         raw["hand"] = hand
         raw["name"] = self.path.stem
@@ -432,6 +438,7 @@ def parse_config(raw: dict[str, Any], path: Path | str) -> dict[str, Any]:
         if not isinstance(value, dict):
             raise TaskError(f"{where}: [{sec}] must be a table, got {value!r}")
         config[sec] = value
+    _check_execution(config["execution"], config["dataset"]["distance"], where)
     if "protocols" in config["evaluation"]:
         from graspbench.quality import parse_protocol_names
 
@@ -444,6 +451,22 @@ def parse_config(raw: dict[str, Any], path: Path | str) -> dict[str, Any]:
     except ValueError as exc:
         raise TaskError(f"{where}: not representable as JSON ({exc})") from exc
     return config
+
+
+def _check_execution(section: dict[str, Any], distance: float, where: str) -> None:
+    """The [execution] section (graspbench.execution.ExecutionConfig), checked when the task is read:
+    a TaskError naming the file, the key and the problem (with "did you mean" for a misspelt key)."""
+    from graspbench.execution import ExecutionConfig
+
+    known = list(ExecutionConfig.__dataclass_fields__)
+    unknown = [k for k in section if k not in known]
+    if unknown:
+        k = unknown[0]
+        raise TaskError(f"{where} [execution]: unknown key {k!r}{_close(k, known)}; known: {', '.join(known)}")
+    try:
+        ExecutionConfig.from_section(section, distance)
+    except (GraspbenchError, TypeError, ValueError) as exc:
+        raise TaskError(f"{where}: {exc}") from None
 
 
 def task_path(name_or_path: str | Path) -> Path:

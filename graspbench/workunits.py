@@ -228,7 +228,8 @@ class Backend:
     def map(self, fn: Callable[[Any], Any], units: list, *, finished: Callable[[Any], None],
             counted: Callable[[int], None] | None = None, count: Callable[[Any], int] | None = None,
             tick: Callable[[], None] | None = None, initializer: Callable | None = None,
-            env: dict[str, str] | None = None, ship: Shipment | None = None, every: float = 0.5) -> None:
+            env: dict[str, str] | None = None, ship: Shipment | None = None, every: float = 0.5,
+            replace: Callable[[Any], bool] | None = None) -> None:
         raise NotImplementedError
 
     def executor(self, *, initializer: Callable | None = None, env: dict[str, str] | None = None,
@@ -250,27 +251,26 @@ class LocalBackend(Backend):
         return self.workers == 1
 
     def map(self, fn, units, *, finished, counted=None, count=None, tick=None, initializer=None, env=None,
-            ship=None, every=0.5) -> None:
+            ship=None, every=0.5, replace=None) -> None:
         """`initializer(env, queue)` runs in each worker (it applies `env` and keeps `queue.put` to report
-        counts); counts arrive at `counted` as workers report them (`count` is not used)."""
+        counts); counts arrive at `counted` as workers report them (`count` is not used). `replace(result)`
+        true: the worker that returned `result` is stopped and a fresh one started (the evaluation's
+        workers after a predict that timed out and is still running there: `_map_replacing`)."""
         ctx = multiprocessing.get_context("spawn")
         q = ctx.Queue()
         env = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", **(env or {})}
-        last = 0.0
         init = initializer or _local_init
+        if replace is not None:
+            return _map_replacing(ctx, q, max(1, min(self.workers, len(units))), fn, units, finished, counted, tick,
+                                  init, env, every, replace)
+        last = 0.0
         with ProcessPoolExecutor(max_workers=max(1, min(self.workers, len(units))), mp_context=ctx, initializer=init,
                                  initargs=(env, q)) as pool:
             pending = {pool.submit(fn, u) for u in units}
             try:
                 while pending:
                     done, pending = wait(pending, timeout=every, return_when=FIRST_COMPLETED)
-                    while True:
-                        try:
-                            n = q.get_nowait()
-                        except queue_mod.Empty:
-                            break
-                        if counted:
-                            counted(n)
+                    _drain(q, counted)
                     for fut in done:
                         finished(fut.result())
                     now = time.perf_counter()
@@ -289,6 +289,108 @@ class LocalBackend(Backend):
 
 def _local_init(env: dict[str, str], q) -> None:
     os.environ.update(env)
+
+
+def _drain(q, counted) -> None:
+    while True:
+        try:
+            n = q.get_nowait()
+        except queue_mod.Empty:
+            return
+        if counted:
+            counted(n)
+
+
+def _replacing_worker(conn, fn, initializer, initargs) -> None:
+    """A worker process of `_map_replacing`: runs units received on `conn` until told to stop (None)."""
+    initializer(*initargs)
+    while True:
+        try:
+            msg = conn.recv()
+        except EOFError:
+            return
+        if msg is None:
+            return
+        i, unit = msg
+        try:
+            out = (i, True, fn(unit))
+        except BaseException as exc:  # noqa: BLE001 - raised again in the driver
+            out = (i, False, exc)
+        try:
+            conn.send(out)
+        except Exception as exc:  # noqa: BLE001 - a result or an exception that does not pickle
+            conn.send((i, False, RuntimeError(f"{type(out[2]).__name__}: {out[2]} (could not be sent back: {exc})")))
+
+
+def _map_replacing(ctx, q, n: int, fn, units, finished, counted, tick, init, env, every, replace) -> None:
+    """`LocalBackend.map` on `n` worker processes of our own (a ProcessPoolExecutor cannot retire one
+    worker): each gets one unit at a time over a pipe; a result for which `replace(result)` is true has
+    its worker terminated (whatever still runs in it stops) and a fresh one started. An exception in a
+    unit, a worker that dies, or an interrupt stops every worker and propagates."""
+    from multiprocessing.connection import wait as wait_conns
+
+    todo = list(enumerate(units))
+    todo.reverse()
+    procs: dict[Any, Any] = {}
+    busy: dict[Any, int] = {}
+
+    def start_one():
+        parent, child = ctx.Pipe()
+        p = ctx.Process(target=_replacing_worker, args=(child, fn, init, (env, q)), name="graspbench-worker")
+        p.start()
+        child.close()
+        procs[parent] = p
+        return parent
+
+    def assign(conn) -> None:
+        if todo:
+            i, unit = todo.pop()
+            conn.send((i, unit))
+            busy[conn] = i
+
+    def stop(conn, kill: bool) -> None:
+        p = procs.pop(conn)
+        if not kill:
+            try:
+                conn.send(None)
+            except OSError:
+                pass
+            p.join(timeout=5)
+        if p.is_alive():
+            p.terminate()
+            p.join(timeout=5)
+        conn.close()
+
+    last = 0.0
+    try:
+        for _ in range(n):
+            assign(start_one())
+        while busy:
+            ready = wait_conns(list(busy), timeout=every)
+            _drain(q, counted)
+            for conn in ready:
+                try:
+                    i, ok, value = conn.recv()
+                except (EOFError, OSError):
+                    code = procs[conn].exitcode
+                    raise BackendError(f"a worker process died (exit code {code}) while running unit "
+                                       f"{busy[conn]}") from None
+                del busy[conn]
+                if not ok:
+                    raise value
+                finished(value)
+                if replace(value):
+                    stop(conn, kill=True)
+                    conn = start_one()
+                assign(conn)
+            now = time.perf_counter()
+            if tick and now - last > every:
+                tick()
+                last = now
+        _drain(q, counted)
+    finally:
+        for conn in list(procs):
+            stop(conn, kill=conn in busy)
 
 
 class RayBackend(Backend):
@@ -372,7 +474,9 @@ class RayBackend(Backend):
 
     # ------------------------------------------------------------------ map
     def map(self, fn, units, *, finished, counted=None, count=None, tick=None, initializer=None, env=None,
-            ship=None, every=0.5) -> None:
+            ship=None, every=0.5, replace=None) -> None:
+        """`replace` is not used: a Ray worker that must go exits itself (Ray starts another and retries
+        the unit it had taken; see `graspbench.benchmark.evaluate_chunk`'s `exit_if_hung`)."""
         ray = self.start()._ray
         packed = [self._put(ship)]  # one (digest, ref, refs) for every unit: nested, so not resolved per task
         remote = self._remote(env)

@@ -28,7 +28,7 @@ from conftest import make_private_assets, private_environment
 
 ray = pytest.importorskip("ray")
 
-from graspbench.benchmark import evaluate, results_folder, work_dir  # noqa: E402
+from graspbench.benchmark import evaluate, results_folder, run_identity, work_dir  # noqa: E402
 from graspbench.cli import main  # noqa: E402
 from graspbench.dataset import build_dataset  # noqa: E402
 from graspbench.grasp_db import db_path, read_db  # noqa: E402
@@ -148,7 +148,7 @@ def use_data(monkeypatch, folder: Path, grasps_from: Path | None = None) -> Path
 
 def chunk_records(task, spec) -> list[dict]:
     """Every record of a run's chunk files, in (object, sample) order, without its compute time."""
-    folder = work_dir(task.name, method_slug(spec)) / "chunks"
+    folder = work_dir(run_identity(task).name, method_slug(spec)) / "chunks"  # task~hash for an override
     out = [r for f in sorted(folder.glob("*.json")) for r in json.loads(f.read_text())["records"]]
     return [{k: v for k, v in r.items() if k != "seconds"} for r in sorted(out, key=lambda r: (r["object"], r["sample_index"]))]
 

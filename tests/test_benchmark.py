@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from conftest import make_private_assets, private_environment
 
-from graspbench.benchmark import EvaluationError, evaluate, results_folder, work_dir
+from graspbench.benchmark import EvaluationError, evaluate, results_folder, run_identity, work_dir
 from graspbench.dataset import ObjectGeometry
 from graspbench.io import folder_lock
 from graspbench.methods import GraspMethod, GroundTruthMethod, load_method, method_slug
@@ -80,7 +80,7 @@ def fresh(tmp_path, monkeypatch):
 
 def records(task, spec) -> list[dict]:
     """Every record in the chunk files of a run, in (object, sample) order."""
-    folder = work_dir(task.name, method_slug(spec)) / "chunks"
+    folder = work_dir(run_identity(task).name, method_slug(spec)) / "chunks"  # task~hash for an override
     out = [r for f in sorted(folder.glob("*.json")) for r in json.loads(f.read_text())["records"]]
     return sorted(out, key=lambda r: (r["object"], r["sample_index"]))
 
@@ -239,7 +239,7 @@ def test_an_interrupted_run_resumes_to_the_same_records(task, tmp_path, monkeypa
     monkeypatch.setenv("GRASPBENCH_RESULTS", str(tmp_path / "a" / "results"))
     part = evaluate(t, "random", workers=1, max_chunks=1, write_results=False)
     assert part.new_samples == 1 and part.table == {}
-    assert len(list((work_dir("tiny", "random") / "chunks").glob("*.json"))) == 1
+    assert len(list((work_dir(run_identity(t).name, "random") / "chunks").glob("*.json"))) == 1
     rest = evaluate(t, "random", workers=1, write_results=False)
     assert rest.kept_samples == 1 and rest.new_samples == 2
     resumed = records(t, "random")
@@ -370,7 +370,7 @@ def test_a_locked_results_folder_is_an_error_naming_it(task, fresh):
     folder = results_folder("tiny", "centroid")
     with folder_lock(folder):
         with pytest.raises(EvaluationError, match=re.escape(str(folder))):
-            evaluate(task, "centroid", workers=1, write_results=False)
+            evaluate(task, "centroid", workers=1)
     assert not (work_dir("tiny", "centroid") / "chunks").exists()  # nothing was evaluated
     # free again: the run goes through
     res = evaluate(task.with_overrides(evaluation={"samples_per_object": 1}), "centroid", workers=1,
@@ -493,7 +493,7 @@ def test_run_command_writes_every_result_file_and_a_leaderboard_row(task, fresh,
     assert len(samples) == 1 + 2 and samples[0].startswith("object,sample_index")
     assert [row["object"] for row in table["objects"]] == ["ball"]
     board = (results_dir() / "leaderboard.md").read_text()
-    assert re.search(r"\| tiny \| armar3_right \| centroid \| simox \| 2 \| 5 \|", board), board
+    assert re.search(r"\| tiny \| armar3_right \| centroid \| simox \| 1 \| 2 \| 5 \|", board), board  # 1 object
     # a second run finds every chunk done and rewrites the same table
     assert main(["run", "--task", "tiny", "--method", "centroid", "--workers", "1"]) == 0
     assert json.loads((folder / "table1.json").read_text())["table"] == table

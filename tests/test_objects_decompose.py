@@ -197,7 +197,8 @@ def test_add_user_mesh_in_centimetres(cache, assets, tmp_path, capsys):
     bottle.export(path)
     # Without a scale: refused, with the likely unit, and no folder is left behind.
     assert main(["objects", "add", str(path), "--name", "my_bottle"]) == 2
-    assert "looks like centimetres: set scale = 0.01" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "looks like centimetres: pass --scale 0.01" in err and "object.toml" not in err  # the option, not a file
     assert not (assets / "my_bottle").exists()
     assert main(["objects", "add", str(path), "--name", "my_bottle", "--scale", "0.01", "--mass", "0.4"]) == 0
     asset = load_object("my_bottle")

@@ -202,4 +202,32 @@ def _add(args: argparse.Namespace) -> int:
           f"{'watertight' if asset.watertight else 'NOT watertight'}, {asset.mass * 1000:.0f} g")
     for w in result.warnings:
         print(f"  warning: {w}")
+    for line in set_note(args.name, args.set):
+        print(line)
     return 0 if result.ok else 1
+
+
+def set_note(name: str, set_name: str) -> list[str]:
+    """What adding object `name` to set `set_name` changes: no task file is edited; the tasks that
+    name the set (`eval = "eval"`, `train = "train"`, or "all") include it from now on, the others
+    (the shipped tasks list their objects by name) do not."""
+    import tomllib
+
+    from graspbench.paths import tasks_dir
+
+    key = "eval" if set_name == "eval" else "train"
+    naming = []
+    for path in sorted(tasks_dir().glob("*.toml")):
+        try:
+            value = (tomllib.loads(path.read_text()).get("objects") or {}).get(key, key)
+        except (OSError, tomllib.TOMLDecodeError, UnicodeDecodeError):
+            continue
+        if value in (set_name, "all"):
+            naming.append(path.stem)
+    lines = [f"note: no task file was edited; {name} is in the {set_name!r} set of object.toml"]
+    if naming:
+        lines.append(f"  tasks that name that set include it from now on: {', '.join(naming)}")
+    if set_name == "eval":
+        lines.append("  to evaluate a method on it, write a task file of your own and pass it with --task "
+                     "path/to/mine.toml (docs/objects.md, \"Evaluate your own objects\")")
+    return lines

@@ -133,7 +133,16 @@ def add_object(
     fields["friction"] = friction
     if allow_non_manifold:
         fields["allow_non_manifold"] = True
-    # Check the user's file first, so errors name it (not the copy).
+    # Check the user's file first, so errors name it (not the copy); the unit hint names --scale
+    if scale is None:
+        from graspbench.errors import MeshError
+        from graspbench.objects.mesh import MAX_EXTENT_M, MIN_EXTENT_M, read_mesh, suggest_scale
+
+        largest = float(max(read_mesh(mesh_file).extents))
+        if not MIN_EXTENT_M <= largest <= MAX_EXTENT_M:
+            raise MeshError(f"{mesh_file}: largest side is {largest:g} file units, outside {MIN_EXTENT_M * 1000:g} mm "
+                            f".. {MAX_EXTENT_M:g} m if the file is in metres; "
+                            f"{suggest_scale(largest, how='pass --scale {}')}")
     load_mesh_file(mesh_file, scale=scale, label=str(mesh_file), allow_non_manifold=allow_non_manifold)
     root.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".add-{name}-", dir=root))

@@ -32,24 +32,26 @@ FLAT_EXTENT_M = 1e-4
 _UNITS = [(0.001, "millimetres"), (0.01, "centimetres"), (0.0254, "inches"), (0.1, "decimetres")]
 
 
-def suggest_scale(largest_side: float) -> str:
+def suggest_scale(largest_side: float, how: str = "set scale = {} in object.toml") -> str:
     """A hint naming the likely unit of a mesh whose largest side is `largest_side` (in file units).
 
     Among the common units that make the object 2 cm .. 50 cm long, the one giving a size nearest
-    10 cm (in log scale) is named first; a second plausible one is named after it.
+    10 cm (in log scale) is named first; a second plausible one is named after it. `how`: how the
+    reader sets the scale, "{}" the value (`objects add` says "pass --scale {}").
     """
     import math
 
     fits = [(abs(math.log(largest_side * f / 0.1)), f, unit) for f, unit in _UNITS if 0.02 <= largest_side * f <= 0.5]
     fits.sort()
     if fits:
-        hint = f"looks like {fits[0][2]}: set scale = {fits[0][1]}"
+        hint = f"looks like {fits[0][2]}: {how.format(fits[0][1])}"
         if len(fits) > 1:
-            hint += f" (or {fits[1][2]}: scale = {fits[1][1]})"
+            hint += f" (or {fits[1][2]}: {how.format(fits[1][1])})"
         return hint
+    where = how.format("S")
     if largest_side < MIN_EXTENT_M:
-        return "if the file is in metres it is too small to grasp; otherwise set `scale` (metres per file unit)"
-    return "set `scale` (metres per file unit)"
+        return f"if the file is in metres it is too small to grasp; otherwise {where} (S: metres per file unit)"
+    return f"{where} (S: metres per file unit)"
 
 
 def read_mesh(path: str | Path) -> trimesh.Trimesh:
@@ -87,7 +89,7 @@ def check_units(mesh: trimesh.Trimesh, scale: float | None, label: str) -> float
         if not MIN_EXTENT_M <= largest <= MAX_EXTENT_M:
             raise MeshError(
                 f"{label}: largest side is {largest:g} file units, outside {MIN_EXTENT_M * 1000:g} mm .. "
-                f"{MAX_EXTENT_M:g} m if the file is in metres; {suggest_scale(largest)} in object.toml"
+                f"{MAX_EXTENT_M:g} m if the file is in metres; {suggest_scale(largest)}"
             )
         return 1.0
     return float(scale)
