@@ -381,6 +381,8 @@ def _map_replacing(ctx, q, n: int, fn, units, finished, counted, tick, init, env
                 finished(value)
                 if replace(value):
                     stop(conn, kill=True)
+                    if not todo:
+                        continue
                     conn = start_one()
                 assign(conn)
             now = time.perf_counter()

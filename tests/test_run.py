@@ -62,6 +62,15 @@ class Hangs(GraspMethod):
         time.sleep(10 ** 6)
 
 
+def hung_then_next_unit():
+    """A process a timed-out predict left hung (as on a Ray worker) that is handed its next unit."""
+    from graspbench import benchmark
+
+    benchmark._WORKER["hung"] = True
+    benchmark.evaluate_chunk({"exit_if_hung": True})
+    raise SystemExit(0)  # not reached when the worker exits as it should
+
+
 class Named(CentroidMethod):
     """The centroid grasp under a name of its own."""
 
@@ -229,10 +238,32 @@ def test_a_hung_predict_times_out_its_worker_is_replaced_and_the_run_exits_3(tas
     assert EvaluationConfig.from_section({}).predict_timeout == 120.0
 
 
-def test_a_plug_in_method_is_shown_under_its_name(task, fresh):
+def test_a_worker_left_hung_exits_before_its_next_unit_when_asked():
+    """What a Ray worker does (`exit_if_hung`): it exits, and Ray runs the unit on a fresh worker."""
+    import multiprocessing
+
+    import hang_methods
+
+    p = multiprocessing.get_context("spawn").Process(target=hang_methods.hung_then_next_unit)
+    p.start()
+    p.join(300)
+    assert p.exitcode == 75
+
+
+def test_a_plug_in_method_is_shown_under_its_name_and_progress_counts_what_is_on_disk(task, fresh):
     from graspbench.paths import results_dir
 
-    res = evaluate(task, "hang_methods:Named", workers=1)
+    seen = []
+
+    def progress(ev) -> None:  # at every event: `done` is what the chunk files on disk hold
+        folder = work_dir("duo", "hang_methods-Named") / "chunks"
+        on_disk = sum(len(json.loads(f.read_text())["records"]) for f in folder.glob("*.json")) if folder.is_dir() else 0
+        seen.append((ev.kind, ev.done, on_disk, ev.running))
+
+    res = evaluate(task, "hang_methods:Named", workers=1, progress=progress)
+    assert [k for k, *_ in seen].count("sample") == 4 and [k for k, *_ in seen].count("chunk") == 4
+    assert all(done == on_disk for _, done, on_disk, _ in seen), seen
+    assert [r for k, _, _, r in seen if k == "sample"] == [1, 1, 1, 1]  # computed, not yet written
     assert res.folder.name == "hang_methods-Named"  # the folder: the spec made safe
     assert res.provenance["method_name"] == "my-centroid"
     assert "method `my-centroid`" in (res.folder / "table1.md").read_text()
