@@ -416,7 +416,7 @@ def test_random_method_is_deterministic_per_image():
 
 # ---------------------------------------------------------------------- the registry
 def test_unknown_methods_are_clear_errors(task):
-    with pytest.raises(MethodError, match=r"unknown method 'nonexistent'.*dcnn, oracle, centroid, random"):
+    with pytest.raises(MethodError, match=r"unknown method 'nonexistent'.*dcnn, dcnn-mh, dcnn-score, oracle, centroid, random"):
         load_method("nonexistent", task)
     with pytest.raises(MethodError, match=r"cannot import module 'nomodule_graspbench_test'"):
         load_method("nomodule_graspbench_test:X", task)

@@ -98,3 +98,12 @@ def test_scorer_method_picks_its_best_scored_candidate(tmp_path):
     np.testing.assert_allclose(T, C[int(np.argmax(m.last_scores))])
     with pytest.raises(ValueError, match="camera"):
         m.predict(d, None)
+
+
+def test_a_scorer_folder_without_its_parameters_is_a_named_error(tmp_path):
+    from graspbench.errors import GraspbenchError
+    from graspbench.model.scorer import Scorer
+
+    (tmp_path / "scorer.json").write_text("{}")
+    with pytest.raises(GraspbenchError, match="without params.msgpack.*--config scorer"):
+        Scorer(tmp_path)

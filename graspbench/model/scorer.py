@@ -202,7 +202,13 @@ class Scorer:
     """A trained scorer from its model folder: `scores(maps (N, n, n, 2)) -> (N,) logits`."""
 
     def __init__(self, folder: str | Path):
+        from graspbench.errors import GraspbenchError
+
         folder = Path(folder)
+        for name in (SCORER_FILE, PARAMS_FILE):
+            if not (folder / name).is_file():
+                raise GraspbenchError(f"{folder}: scorer model folder without {name}; train one with python -m graspbench "
+                                      "train --task table1 --config scorer")
         meta = json.loads((folder / SCORER_FILE).read_text())
         self.cfg = ScorerConfig.from_dict(meta["config"])
         self.data_config = meta["data_config"]
