@@ -6,7 +6,9 @@ from the same `mj_geomDistance` calls on the same poses and must be identical to
 normalised by the kernel (its own square root) and may differ by rounding (`_NORMAL_TOL`).
 """
 
+import ast
 import warnings
+from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -26,6 +28,9 @@ _POINT_TOL = 0.0  # contact points: the same mj_geomDistance call on the same po
 _FK_TOL = 1e-12  # m: the kernel's forward kinematics vs mj_kinematics (rounding of the same formulas)
 
 HANDS = sorted(p.name for p in paths.hands_dir().iterdir() if (p / "hand.toml").is_file())
+# a URDF hand with mesh links (test fixture, tests/fixtures/barrett_bh8/PROVENANCE.md): its flat mesh
+# faces rest exactly on the test objects' faces, where MuJoCo's midphase drops ~1e-11 m penetrations
+BH8 = str(Path(__file__).parent / "fixtures" / "barrett_bh8")
 
 
 def _objects():
@@ -68,7 +73,7 @@ def _assert_same(engine_result, naive, where: str):
         assert a.distance == b.distance, f"{where}: {a.link}.distance"
 
 
-@pytest.mark.parametrize("hand_name", HANDS)
+@pytest.mark.parametrize("hand_name", HANDS + [BH8])
 def test_kernel_kinematics_matches_mujoco(hand_name):
     from graspbench.sim.kernel import _fk
 
@@ -94,7 +99,7 @@ def test_kernel_kinematics_matches_mujoco(hand_name):
 
 
 @pytest.mark.parametrize("obj", sorted(OBJECTS))
-@pytest.mark.parametrize("hand_name", HANDS)
+@pytest.mark.parametrize("hand_name", HANDS + [BH8])
 def test_engine_equals_reference(hand_name, obj):
     """Random surface-normal approaches (the planner's poses), engine batch vs the naive loop."""
     hand = load_hand(hand_name)
@@ -114,6 +119,80 @@ def test_engine_equals_reference(hand_name, obj):
         scene.set_gcp_pose(T)
         _assert_same(close_hand(scene), naive, f"{hand_name}/{obj}#{i} (close_hand)")
     assert batch.initial_collision[-3:].any(), "the pushed poses should include an initial collision"
+
+
+_MANY = 1500  # approaches of the one large parity case (the batch API is cheap per approach)
+
+
+def test_mesh_urdf_hand_equals_reference_on_many_approaches():
+    """The Barrett BH8 URDF (mesh and box links) on the two-part hammer, 1,500 planner approaches:
+    the batch engine against the naive loop on every one. Before the engine applied MuJoCo's midphase
+    filters (`kernel._mujoco_filters_pass`), 3 of these flagged an initial collision the reference
+    does not see (a palm-side mesh face resting on the hammer's face, ~4e-11 m of collider
+    penetration that `mj_collideTree`'s box tests drop)."""
+    hand = load_hand(BH8)
+    scene = HandScene(hand, convex_parts_object("hammer", OBJECTS["hammer"]))
+    poses = _approaches(scene, OBJECTS["hammer"], _MANY, seed=_SEEDS["hammer"])
+    batch = ClosingEngine.of(scene).close(poses, hand.preshape_vector(None))
+    eng = ClosingEngine.of(scene)
+    for i, T in enumerate(poses):
+        scene.set_gcp_pose(T)
+        _assert_same(eng.result(batch, i), close_hand(scene, method="naive"), f"bh8/hammer#{i}")
+
+
+def _mj_collision_penetrating(scene) -> set[tuple[int, int]]:
+    m, d = scene.model, scene.data
+    mujoco.mj_collision(m, d)
+    return {tuple(sorted(int(g) for g in d.contact.geom[k])) for k in range(d.ncon) if d.contact.dist[k] < 0}
+
+
+@pytest.mark.parametrize("hand_name", [BH8, "leap_hand_right"])
+def test_kernel_pair_filters_equal_mj_collision(hand_name):
+    """Per geom pair of the engine (closing pairs and initial pairs): MuJoCo's filters as the kernel
+    applies them, then the pair's collider, penetrate exactly where `mj_collision` reports a
+    penetrating contact for that pair; at random joints and at the hammer approaches that rest on it."""
+    from graspbench.sim.kernel import _collider_penetrates, _mujoco_filters_pass
+
+    hand = load_hand(hand_name)
+    scene = HandScene(hand, convex_parts_object("hammer", OBJECTS["hammer"]))
+    eng = ClosingEngine.of(scene)
+    m, d = scene.model, scene.data
+    rows = [(r, f, fn) for r, f, fn in zip(eng.pair_i, eng.pair_f, eng.pair_fn)]
+    rows += [((r[0], r[1], r[2], r[3], 0, 0, 0, r[5]), f, fn) for r, f, fn in zip(eng.init_i, eng.init_f, eng.init_fn)]
+    assert len(rows) == len(eng.flt_i)
+    assert (eng.flt_i[:, 0] == 1).any(), "some pair should go through MuJoCo's midphase"
+    poses = _approaches(scene, OBJECTS["hammer"], 40, seed=3)
+    rng = np.random.default_rng(4)
+    touched = 0
+    for k, T in enumerate(poses):
+        scene.set_gcp_pose(T)
+        q = hand.preshape_vector(None) if k % 2 else eng.lo_raw + rng.uniform(size=len(eng.lo_raw)) * (
+            eng.hi_raw - eng.lo_raw)
+        scene.set_joints(q)
+        mujoco.mj_kinematics(m, d)
+        want = _mj_collision_penetrating(scene)
+        mujoco.mj_kinematics(m, d)
+        for r, (ri, rf, fn) in enumerate(rows):
+            passes = _mujoco_filters_pass(r, eng.flt_i, eng.flt_f, eng.flt_path, d.geom_xpos, eng.geom_rbound,
+                                          eng.fn[3], eng.obb_addr, eng.obb_init)
+            pen = passes and _collider_penetrates(
+                fn, m._address, d._address, eng.con, eng.con.ctypes.data, ri[2], ri[3], rf[1], ri[7], eng.fn[2],
+                eng.geom_size, eng.box_scratch, eng.box_scratch.ctypes.data, d.geom_xpos.ctypes.data,
+                d.geom_xmat.ctypes.data, eng.con_good)
+            pair = tuple(sorted((int(ri[0]), int(ri[1]))))
+            assert pen == (pair in want), f"{hand_name} pose {k}: pair {pair}"
+            touched += pen
+    assert touched > 0, "some pair should penetrate"
+
+
+def test_engine_does_not_import_the_reference():
+    """imports go down the pipeline: the reference loop uses the engine, never the other way round."""
+    import graspbench.sim.engine as engine_module
+
+    tree = ast.parse(Path(engine_module.__file__).read_text())
+    names = {a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
+    names |= {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)}
+    assert "graspbench.sim.closing" not in names
 
 
 def test_engine_equals_reference_on_the_ball_and_in_free_space():

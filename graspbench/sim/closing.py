@@ -22,49 +22,17 @@ PQP triangle intersection (a finger link entirely inside the object counts here,
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-
 import mujoco
 import numpy as np
 
 from graspbench.hands.couplings import apply_followers
+from graspbench.sim.engine import engine_or_none
+from graspbench.sim.result import ClosingResult, Contact
 from graspbench.sim.scene import OBJECT, HandScene
 
+__all__ = ["METHODS", "ClosingResult", "Contact", "close_hand"]
+
 METHODS = ("engine", "fast", "naive")
-
-
-@dataclass(frozen=True)
-class Contact:
-    """A finger (or palm) contact: `point (3,) float64, m, object frame` on the object surface,
-    `normal (3,) float64` unit, pointing into the object (the push direction), `distance` m ≥ 0."""
-
-    link: str
-    point: np.ndarray
-    normal: np.ndarray
-    distance: float
-    actor: str | None = None
-
-
-@dataclass
-class ClosingResult:
-    """What `close_hand` returns. `q (n_joints,)` in `hand.joints` order."""
-
-    q: np.ndarray
-    contacts: list[Contact]
-    initial_collision: bool = False
-    colliding_links: list[str] = field(default_factory=list)
-    iterations: int = 0
-    rounds: int = 0
-    collision_checks: int = 0
-    stop_reason: dict[str, str] = field(default_factory=dict)
-
-    @property
-    def touching_links(self) -> frozenset[str]:
-        return frozenset(c.link for c in self.contacts)
-
-    @property
-    def touching_actors(self) -> frozenset[str]:
-        return frozenset(c.actor for c in self.contacts if c.actor is not None)
 
 
 def close_hand(
@@ -87,8 +55,6 @@ def close_hand(
         raise ValueError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
     q = scene.hand.preshape_vector(preshape) if q0 is None else np.array(q0, dtype=np.float64)
     if method != "naive":
-        from graspbench.sim.engine import engine_or_none
-
         engine = engine_or_none(scene)
         if engine is not None:
             a = scene.root_qadr

@@ -24,6 +24,7 @@ from typing import NamedTuple
 import mujoco
 import numpy as np
 
+from graspbench.sim.result import ClosingResult, Contact
 from graspbench.sim.scene import OBJECT, STATIC, HandScene
 
 _HINGE, _SLIDE = int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE)
@@ -91,6 +92,53 @@ def mujoco_tests_pair(m: mujoco.MjModel, g: int, h: int) -> bool:
     return collision_function(int(m.geom_type[f1]), int(m.geom_type[f2])) != 0
 
 
+def midphase_path(m: mujoco.MjModel, g: int, h: int) -> tuple[int, int, int, int, int, list[tuple[int, int]]]:
+    """How `mj_collision` reaches geom pair `g`, `h` (MuJoCo's `engine_collision_driver.c`): its bodies
+    `b1 < b2` (the pair's signature order), their geoms `n1`, `n2`, and `mode` 0 (two single-geom
+    bodies or no midphase: only the bounding-sphere filter of `mj_collideGeoms`), 1 (through the
+    midphase `mj_collideTree`: `nodes` are the absolute BVH node pairs its descent tests with
+    `mj_collideOBB` before the two leaves; the descent is fixed by the trees and their boxes' areas),
+    or 2 (no leaf of the trees holds the pair: never tested)."""
+    n1, n2 = (g, h) if m.geom_bodyid[g] < m.geom_bodyid[h] else (h, g)
+    b1, b2 = int(m.geom_bodyid[n1]), int(m.geom_bodyid[n2])
+    adr1, adr2 = int(m.body_bvhadr[b1]), int(m.body_bvhadr[b2])
+    if ((m.body_geomnum[b1] == 1 and m.body_geomnum[b2] == 1) or adr1 < 0 or adr2 < 0
+            or m.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_MIDPHASE):
+        return 0, b1, b2, int(n1), int(n2), []
+    child, nodeid, box = m.bvh_child, m.bvh_nodeid, m.bvh_aabb
+
+    def leaf(adr, k):
+        return child[adr + k, 0] < 0 and child[adr + k, 1] < 0
+
+    def holds(adr, k, geom) -> bool:
+        if leaf(adr, k):
+            return int(nodeid[adr + k]) == geom
+        return any(c >= 0 and holds(adr, int(c), geom) for c in child[adr + k])
+
+    def surface(adr, k) -> float:
+        b = [float(v) for v in box[adr + k]]
+        x, y, z = b[3] - b[0], b[4] - b[1], b[5] - b[2]  # as mj_collideTree computes it
+        return x * y + y * z + z * x
+
+    def descend(adr, k, geom):
+        for c in child[adr + k]:
+            if c >= 0 and holds(adr, int(c), geom):
+                return int(c)
+        return None
+
+    if not (holds(adr1, 0, int(n1)) and holds(adr2, 0, int(n2))):
+        return 2, b1, b2, int(n1), int(n2), []
+    k1 = k2 = 0
+    nodes = []
+    while not (leaf(adr1, k1) and leaf(adr2, k2)):
+        nodes.append((adr1 + k1, adr2 + k2))
+        if not leaf(adr1, k1) and (leaf(adr2, k2) or surface(adr1, k1) > surface(adr2, k2)):
+            k1 = descend(adr1, k1, int(n1))
+        else:
+            k2 = descend(adr2, k2, int(n2))
+    return 1, b1, b2, int(n1), int(n2), nodes
+
+
 def collider_order(m: mujoco.MjModel, g: int, h: int) -> tuple[int, int]:
     """The geom order in which `mj_collision` calls the collider: the geom of the lower body first
     (its body-pair loops), then swapped if its type is larger (`mj_collideGeoms`)."""
@@ -114,7 +162,7 @@ class ClosingEngine:
         self._check_model(m)
         nJ = len(hand.joints)
         self.fn = np.array([mjffi.address("mj_kinematics"), mjffi.address("mj_geomDistance"),
-                            mjffi.address("mju_outsideBox")], dtype=np.intp)
+                            mjffi.address("mju_outsideBox"), mjffi.address("mj_collideOBB")], dtype=np.intp)
         lo = np.array([j.range[0] for j in hand.joints])
         hi = np.array([j.range[1] for j in hand.joints])
         self.lo, self.hi = lo - 1e-12, hi + 1e-12
@@ -140,6 +188,7 @@ class ClosingEngine:
         self.object_geoms = np.asarray(scene.object_geoms, dtype=np.int64)
         self._build_pairs(m, scene, link_index)
         self._build_initial_pairs(m, scene, hand_link_index)
+        self._build_filters(m)
         self.con = np.zeros((mjffi.MAXCONPAIR, mjffi.PRECONTACT_DOUBLES))
         self.fromto = np.zeros(6)
         self.geom_size = np.array(m.geom_size)
@@ -353,6 +402,26 @@ class ClosingEngine:
         self.init_f = np.array(rows_f, dtype=np.float64).reshape(-1, 2)
         self.init_fn = np.array(fns, dtype=np.intp)
 
+    def _build_filters(self, m) -> None:
+        """Per closing pair, then per initial pair: how `mj_collision` filters it before its collider
+        (see `graspbench.sim.kernel._mujoco_filters_pass`)."""
+        rows_i, rows_f, path = [], [], []
+        for g, h, margin in [(int(r[0]), int(r[1]), float(f[1])) for r, f in zip(self.pair_i, self.pair_f)] + [
+                (int(r[0]), int(r[1]), float(f[1])) for r, f in zip(self.init_i, self.init_f)]:
+            mode, b1, b2, n1, n2, nodes = midphase_path(m, g, h)
+            rows_i.append([mode, b1, b2, n1, n2, len(path), len(path) + len(nodes)])
+            rows_f.append([margin, float(max(m.body_margin[b1], m.body_margin[b2]))])
+            path += nodes
+        self.flt_i = np.array(rows_i, dtype=np.int64).reshape(-1, 7)
+        self.flt_f = np.array(rows_f, dtype=np.float64).reshape(-1, 2)
+        self.flt_path = np.array(path, dtype=np.int64).reshape(-1, 2)
+        self.obb_scratch = np.zeros(48)  # mj_collideOBB's product (36) and offset (12)
+        self.obb_init = np.zeros(1, dtype=np.uint8)
+        d = self.scene.data
+        self.obb_addr = np.array([m.bvh_aabb.ctypes.data, m.geom_aabb.ctypes.data, d.xipos.ctypes.data,
+                                  d.ximat.ctypes.data, d.geom_xpos.ctypes.data, d.geom_xmat.ctypes.data,
+                                  self.obb_scratch.ctypes.data, self.obb_scratch.ctypes.data + 36 * 8], dtype=np.intp)
+
     # ------------------------------------------------------------------ the contract
     def root_poses(self, T_obj_gcp) -> np.ndarray:
         """`(N, 4, 4)` GCP poses (object frame) → `(N, 7)` free-joint qpos of the hand, computed as
@@ -392,6 +461,7 @@ class ClosingEngine:
                     self.fromto, self.fromto.ctypes.data,
                     scene.fol_i, scene.fol_f, scene.fol_ptr, self.geom_size, self.box_scratch,
                     self.box_scratch.ctypes.data, d.geom_xpos.ctypes.data, d.geom_xmat.ctypes.data, self.con_good,
+                    self.flt_i, self.flt_f, self.flt_path, self.obb_addr, self.obb_init,
                     out.q, out.initial_collision, out.colliding, out.hit, out.touching, out.contact_point,
                     out.contact_normal, out.contact_distance, need_py, stats)
         out.iterations[:], out.rounds[:], out.queries[:] = stats[:, 0], stats[:, 1], stats[:, 2]
@@ -421,8 +491,6 @@ class ClosingEngine:
 
     def result(self, batch: BatchClosing, n: int):
         """Closing `n` of a batch as the reference's `ClosingResult`."""
-        from graspbench.sim.closing import ClosingResult, Contact
-
         q = batch.q[n].copy()
         if batch.initial_collision[n]:
             links = [self.hand_links[i] for i in np.flatnonzero(batch.colliding[n])]

@@ -44,7 +44,7 @@ import numpy as np
 from numba import njit
 
 from graspbench.hands.couplings import apply_followers
-from graspbench.sim.mjffi import call_collider, call_geom_distance, call_model_data, call_outside_box
+from graspbench.sim.mjffi import call_collide_obb, call_collider, call_geom_distance, call_model_data, call_outside_box
 
 CLEAR = 1e-5  # m: a pair whose distance bound is above this certainly does not penetrate
 DIST_CAP = 0.05  # m: distances are asked for up to this
@@ -301,6 +301,48 @@ def _collider_penetrates(fn, M, D, con, con_addr, g1, g2, margin, boxbox, outsid
             return True
     return False
 
+@njit(cache=True)
+def _mujoco_filters_pass(r, flt_i, flt_f, flt_path, gxpos, geom_rbound, obb_fn, obb_addr, obb_init):
+    """Whether `mj_collision` hands filter row `r`'s geom pair to its collider at the current poses
+    (those of `mj_kinematics`: `xipos`/`ximat` are read): MuJoCo's bounding-sphere filter
+    (`mj_filterSphere`, the same arithmetic) and, for a body pair that goes through the midphase,
+    MuJoCo's own `mj_collideOBB` on every node pair of the pair's path down the two bodies' BVH
+    trees (`mj_collideTree`), then on the two geoms' boxes. (A pair exactly at contact, where the
+    collider's tolerance reports a penetration of ~1e-11 m, can fail these box tests: the reference
+    then sees no contact, and neither must the engine.)
+
+    flt_i[r]: [mode (0 sphere filter only, 1 midphase, 2 never), lower body, upper body, geom of the
+    lower body, geom of the upper body, path start, path end]; flt_f[r]: [geom margin, body margin];
+    flt_path (Q, 2): absolute BVH node ids of each node pair on a path. obb_addr: addresses of
+    bvh_aabb, geom_aabb, xipos, ximat, geom_xpos, geom_xmat, product (36), offset (12) scratch,
+    obb_init (1,) uint8 scratch."""
+    mode = flt_i[r, 0]
+    if mode == 2:
+        return False
+    n1, n2 = flt_i[r, 3], flt_i[r, 4]
+    margin = flt_f[r, 0]
+    if geom_rbound[n1] > 0 and geom_rbound[n2] > 0:
+        d0 = gxpos[n1, 0] - gxpos[n2, 0]
+        d1 = gxpos[n1, 1] - gxpos[n2, 1]
+        d2 = gxpos[n1, 2] - gxpos[n2, 2]
+        bound = geom_rbound[n1] + geom_rbound[n2] + margin
+        if d0 * d0 + d1 * d1 + d2 * d2 > bound * bound:
+            return False
+    if mode == 0:
+        return True
+    b1, b2 = flt_i[r, 1], flt_i[r, 2]
+    init_addr = obb_init.ctypes.data
+    for t in range(flt_i[r, 5], flt_i[r, 6]):
+        obb_init[0] = 1
+        if call_collide_obb(obb_fn, obb_addr[0] + 48 * flt_path[t, 0], obb_addr[0] + 48 * flt_path[t, 1],
+                            obb_addr[2] + 24 * b1, obb_addr[3] + 72 * b1, obb_addr[2] + 24 * b2,
+                            obb_addr[3] + 72 * b2, flt_f[r, 1], obb_addr[6], obb_addr[7], init_addr) == 0:
+            return False
+    obb_init[0] = 1
+    return call_collide_obb(obb_fn, obb_addr[1] + 48 * n1, obb_addr[1] + 48 * n2, obb_addr[4] + 24 * n1,
+                            obb_addr[5] + 72 * n1, obb_addr[4] + 24 * n2, obb_addr[5] + 72 * n2, margin,
+                            0, 0, init_addr) != 0
+
 
 @njit(cache=True)
 def close_batch(fn, M, D, qpos, xpos, xquat, xmat, gxpos, gxmat, geom_rbound, geom_aabb,
@@ -312,10 +354,11 @@ def close_batch(fn, M, D, qpos, xpos, xquat, xmat, gxpos, gxmat, geom_rbound, ge
                 link_geom_ptr, link_geom, object_geoms,
                 check_initial, max_rounds, contact_distance, con, con_addr, fromto, fromto_addr,
                 fol_i, fol_f, fol_ptr, geom_size, box_scratch, box_addr, gxpos_addr, gxmat_addr, con_good,
+                flt_i, flt_f, flt_path, obb_addr, obb_init,
                 q_out, init_out, init_link, hit_out, touch, cpoint, cnormal, cdist, need_py, stats):
     """Close the hand from joints `q0` at each of `N` root poses.
 
-    fn: (3,) intp, addresses of mj_kinematics, mj_geomDistance and mju_outsideBox. M, D: mjModel*/mjData*. qpos,
+    fn: (4,) intp, addresses of mj_kinematics, mj_geomDistance, mju_outsideBox and mj_collideOBB. M, D: mjModel*/mjData*. qpos,
     xpos, xquat, xmat, gxpos, gxmat: MuJoCo's own arrays (views). roots: (N, 7) float64, the hand's
     free-joint qpos (m, quaternion wxyz) of each closing, at qpos[root_adr:root_adr+7].
     geom_rbound (ngeom,), geom_aabb (ngeom, 6): MuJoCo's bounding spheres and boxes. q0, lo, hi,
@@ -334,6 +377,9 @@ def close_batch(fn, M, D, qpos, xpos, xquat, xmat, gxpos, gxmat, geom_rbound, ge
     fol_f (F, 9), fol_ptr (n_joints + 1,): a step of joint j rewrites followers fol_ptr[j]..fol_ptr[j+1]-1.
     Box-box pairs (pair_i[:, 7], init_i[:, 5]): geom_size (ngeom, 3), box_scratch (3,) at box_addr,
     gxpos_addr/gxmat_addr the addresses of geom_xpos/geom_xmat, con_good (50,) bool scratch.
+    MuJoCo's own pair filters before any collider call (`_mujoco_filters_pass`): rows flt_i (P + I, 7),
+    flt_f (P + I, 2) for the closing pairs then the initial pairs, flt_path (Q, 2), obb_addr (8,),
+    obb_init (1,) uint8.
     Outputs per closing n: q_out (N, n_joints); init_out (N,) bool and
     init_link (N, n_hand_links) bool; hit_out (N, n_links) bool: links whose last step hit the object
     (the contacts' links); touch (N, n_links) bool: a contact was found within contact_distance, cpoint/cnormal (N, n_links, 3) object frame,
@@ -347,7 +393,7 @@ def close_batch(fn, M, D, qpos, xpos, xquat, xmat, gxpos, gxmat, geom_rbound, ge
     P = pair_i.shape[0]
     K = pair_kidx.shape[1]
     nfk = fk_body.shape[0]
-    kin, dist_fn, outside_fn = fn[0], fn[1], fn[2]
+    kin, dist_fn, outside_fn, obb_fn = fn[0], fn[1], fn[2], fn[3]
     nF = fol_i.shape[0]
     q = np.empty(nJ)
     fk_dirty = np.zeros(nfk, dtype=np.bool_)
@@ -397,6 +443,9 @@ def close_batch(fn, M, D, qpos, xpos, xquat, xmat, gxpos, gxmat, geom_rbound, ge
                 if _obb_gap(g, h, gxpos, gxmat, geom_aabb) > init_f[ip, 1] + 1e-9:
                     continue
                 queries += 1
+                if not _mujoco_filters_pass(P + ip, flt_i, flt_f, flt_path, gxpos, geom_rbound, obb_fn, obb_addr,
+                                            obb_init):
+                    continue
                 if _collider_penetrates(init_fn[ip], M, D, con, con_addr, init_i[ip, 2], init_i[ip, 3], init_f[ip, 1],
                                         init_i[ip, 5], outside_fn, geom_size, box_scratch, box_addr, gxpos_addr,
                                         gxmat_addr, con_good):
@@ -573,7 +622,9 @@ def close_batch(fn, M, D, qpos, xpos, xquat, xmat, gxpos, gxmat, geom_rbound, ge
                                                             fk_dirty[:] = False
                                                         queries += 1
                                                         stats[n, 4] += 1
-                                                        pen = _collider_penetrates(
+                                                        pen = _mujoco_filters_pass(
+                                                            p, flt_i, flt_f, flt_path, gxpos, geom_rbound, obb_fn,
+                                                            obb_addr, obb_init) and _collider_penetrates(
                                                             pair_fn[p], M, D, con, con_addr, pair_i[p, 2], pair_i[p, 3],
                                                             pair_f[p, 1], pair_i[p, 7], outside_fn, geom_size,
                                                             box_scratch, box_addr, gxpos_addr, gxmat_addr, con_good)

@@ -115,3 +115,23 @@ def call_outside_box(typingctx, fn, point, pos, mat, size, inflate):
         return builder.sext(r, ir.IntType(64))
 
     return sig, codegen
+
+
+@intrinsic
+def call_collide_obb(typingctx, fn, aabb1, aabb2, xpos1, xmat1, xpos2, xmat2, margin, product, offset, initialize):
+    """`int mj_collideOBB(const mjtNum aabb1[6], const mjtNum aabb2[6], const mjtNum xpos1[3],
+    const mjtNum xmat1[9], const mjtNum xpos2[3], const mjtNum xmat2[9], mjtNum margin,
+    mjtNum product[36], mjtNum offset[12], mjtByte* initialize)`: whether two oriented boxes overlap
+    (MuJoCo's midphase test); arguments are addresses (0 for NULL) but `margin`."""
+    sig = types.int64(types.intp, types.intp, types.intp, types.intp, types.intp, types.intp, types.intp,
+                      types.float64, types.intp, types.intp, types.intp)
+
+    def codegen(context, builder, signature, args):
+        fnty = ir.FunctionType(_I32, [_I8P] * 6 + [_DBL] + [_I8P] * 3)
+        f = builder.inttoptr(args[0], fnty.as_pointer())
+        ptrs = [builder.inttoptr(a, _I8P) for a in args[1:7]]
+        rest = [builder.inttoptr(a, _I8P) for a in args[8:11]]
+        r = builder.call(f, ptrs + [args[7]] + rest)
+        return builder.sext(r, ir.IntType(64))
+
+    return sig, codegen
