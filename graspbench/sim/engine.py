@@ -192,6 +192,7 @@ class ClosingEngine:
         self.con = np.zeros((mjffi.MAXCONPAIR, mjffi.PRECONTACT_DOUBLES))
         self.fromto = np.zeros(6)
         self.geom_size = np.array(m.geom_size)
+        self.geom_kind = np.asarray(m.geom_type, dtype=np.int64)
         self.box_scratch = np.zeros(3)  # a box's half-sizes + margin, for mju_outsideBox
         self.con_good = np.zeros(mjffi.MAXCONPAIR, dtype=np.bool_)
         self._nJ = nJ
@@ -461,7 +462,7 @@ class ClosingEngine:
                     self.fromto, self.fromto.ctypes.data,
                     scene.fol_i, scene.fol_f, scene.fol_ptr, self.geom_size, self.box_scratch,
                     self.box_scratch.ctypes.data, d.geom_xpos.ctypes.data, d.geom_xmat.ctypes.data, self.con_good,
-                    self.flt_i, self.flt_f, self.flt_path, self.obb_addr, self.obb_init,
+                    self.flt_i, self.flt_f, self.flt_path, self.obb_addr, self.obb_init, self.geom_kind,
                     out.q, out.initial_collision, out.colliding, out.hit, out.touching, out.contact_point,
                     out.contact_normal, out.contact_distance, need_py, stats)
         out.iterations[:], out.rounds[:], out.queries[:] = stats[:, 0], stats[:, 1], stats[:, 2]

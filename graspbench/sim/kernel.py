@@ -223,6 +223,31 @@ def _support(g, sep, p, geom_vert_ptr, geom_vert, gxpos, gxmat):
 
 
 @njit(cache=True)
+def _support_exact(g, sep, p, geom_kind, geom_size, geom_vert_ptr, geom_vert, gxpos, gxmat):
+    """`_support` with the exact support function of a sphere, capsule, cylinder or ellipsoid
+    (`geom_kind[g]` its MuJoCo type; other geoms: their hull points, exact for boxes and meshes), so
+    the plane bound is tight for round finger links; slightly enlarged (1e-12 relative and absolute)."""
+    kind = geom_kind[g]
+    if kind != 2 and kind != 3 and kind != 5 and kind != 4:
+        return _support(g, sep, p, geom_vert_ptr, geom_vert, gxpos, gxmat)
+    n0, n1, n2 = sep[p, 0], sep[p, 1], sep[p, 2]
+    l0 = gxmat[g, 0] * n0 + gxmat[g, 3] * n1 + gxmat[g, 6] * n2
+    l1 = gxmat[g, 1] * n0 + gxmat[g, 4] * n1 + gxmat[g, 7] * n2
+    l2 = gxmat[g, 2] * n0 + gxmat[g, 5] * n1 + gxmat[g, 8] * n2
+    nn = math.sqrt(n0 * n0 + n1 * n1 + n2 * n2)
+    if kind == 2:  # sphere
+        ext = geom_size[g, 0] * nn
+    elif kind == 3:  # capsule: segment along local z (half-length size[1]) swept by radius size[0]
+        ext = geom_size[g, 0] * nn + geom_size[g, 1] * abs(l2)
+    elif kind == 5:  # cylinder: disc of radius size[0], half-height size[1]
+        ext = geom_size[g, 0] * math.sqrt(l0 * l0 + l1 * l1) + geom_size[g, 1] * abs(l2)
+    else:  # ellipsoid
+        a, b, c = geom_size[g, 0] * l0, geom_size[g, 1] * l1, geom_size[g, 2] * l2
+        ext = math.sqrt(a * a + b * b + c * c)
+    return ext * (1.0 + 1e-12) + n0 * gxpos[g, 0] + n1 * gxpos[g, 1] + n2 * gxpos[g, 2] + 1e-12
+
+
+@njit(cache=True)
 def _support_neg(h, sep, p, geom_vert_ptr, geom_vert, gxpos, gxmat):
     """max over the points of geom `h` of -n.y, n = sep[p, :3]: so h lies in {y: n.y >= -result}."""
     sep[p, 0], sep[p, 1], sep[p, 2] = -sep[p, 0], -sep[p, 1], -sep[p, 2]
@@ -354,7 +379,7 @@ def close_batch(fn, M, D, qpos, xpos, xquat, xmat, gxpos, gxmat, geom_rbound, ge
                 link_geom_ptr, link_geom, object_geoms,
                 check_initial, max_rounds, contact_distance, con, con_addr, fromto, fromto_addr,
                 fol_i, fol_f, fol_ptr, geom_size, box_scratch, box_addr, gxpos_addr, gxmat_addr, con_good,
-                flt_i, flt_f, flt_path, obb_addr, obb_init,
+                flt_i, flt_f, flt_path, obb_addr, obb_init, geom_kind,
                 q_out, init_out, init_link, hit_out, touch, cpoint, cnormal, cdist, need_py, stats):
     """Close the hand from joints `q0` at each of `N` root poses.
 
@@ -379,7 +404,7 @@ def close_batch(fn, M, D, qpos, xpos, xquat, xmat, gxpos, gxmat, geom_rbound, ge
     gxpos_addr/gxmat_addr the addresses of geom_xpos/geom_xmat, con_good (50,) bool scratch.
     MuJoCo's own pair filters before any collider call (`_mujoco_filters_pass`): rows flt_i (P + I, 7),
     flt_f (P + I, 2) for the closing pairs then the initial pairs, flt_path (Q, 2), obb_addr (8,),
-    obb_init (1,) uint8.
+    obb_init (1,) uint8. geom_kind (ngeom,) int64: MuJoCo geom types (exact support of round geoms).
     Outputs per closing n: q_out (N, n_joints); init_out (N,) bool and
     init_link (N, n_hand_links) bool; hit_out (N, n_links) bool: links whose last step hit the object
     (the contacts' links); touch (N, n_links) bool: a contact was found within contact_distance, cpoint/cnormal (N, n_links, 3) object frame,
@@ -399,6 +424,9 @@ def close_batch(fn, M, D, qpos, xpos, xquat, xmat, gxpos, gxmat, geom_rbound, ge
     fk_dirty = np.zeros(nfk, dtype=np.bool_)
     R = np.empty(18)
     dref = np.empty(P)
+    # per penetrating pair: an upper bound (m) on its signed distance at `ref` (its mj_geomDistance,
+    # where that decided the penetration; NaN where the collider did)
+    dpen = np.full(P, np.nan)
     ref = np.empty((P, K))
     state = np.zeros(P, dtype=np.int8)  # 0 unknown, 1 clear at `ref`, 2 penetrating at `ref`
     ref_pose = np.empty((P, 24))  # both geoms' poses (xpos, xmat) at `ref`
@@ -570,10 +598,21 @@ def close_batch(fn, M, D, qpos, xpos, xquat, xmat, gxpos, gxmat, geom_rbound, ge
                                                 if sep[p, 3] == np.inf:  # that plane, once per exact answer
                                                     sep[p, 3] = -_support_neg(h, sep, p, geom_vert_ptr, geom_vert,
                                                                               gxpos, gxmat)
-                                                lb2 = sep[p, 3] - _support(g, sep, p, geom_vert_ptr, geom_vert, gxpos, gxmat)
+                                                lb2 = sep[p, 3] - _support_exact(g, sep, p, geom_kind, geom_size, geom_vert_ptr, geom_vert,
+                                                                                gxpos, gxmat)
                                                 if lb2 > lb:
                                                     lb = lb2
                                             fresh = not lb > CLEAR
+                                        elif state[p] == 2 and not pair_i[p, 7] and dpen[p] < -CLEAR:
+                                            # penetrating at `ref`: its signed distance there plus how far
+                                            # the geoms' points moved since bounds it from above (a
+                                            # penetration depth is 1-Lipschitz in the points' motion)
+                                            ub = dpen[p] + _moved(g, ref_pose, p, 0, geom_vert_ptr, geom_vert, gxpos, gxmat)
+                                            if pair_i[p, 6]:
+                                                ub += _moved(h, ref_pose, p, 12, geom_vert_ptr, geom_vert, gxpos, gxmat)
+                                            if ub < -CLEAR:
+                                                pen = True
+                                                fresh = False
                                         if fresh:
                                             # ---- an exact answer for this pair
                                             stats[n, 5] += 1
@@ -644,6 +683,7 @@ def close_batch(fn, M, D, qpos, xpos, xquat, xmat, gxpos, gxmat, geom_rbound, ge
                                                     if wit:
                                                         cache_dir[p, c, 0], cache_dir[p, c, 1], cache_dir[p, c, 2] = (
                                                             sep[p, 0], sep[p, 1], sep[p, 2])
+                                            dpen[p] = lb if pen and lb < -CLEAR else np.nan
                                             if pen:
                                                 lb = -1.0
                                             if (not pen and sep[p, 3] == 0.0 and not pair_i[p, 6]
