@@ -11,7 +11,9 @@ same contract and be checked against the same reference.
 The CPU implementation is the numba kernel `graspbench.sim.kernel.close_batch` (see its docstring
 for how a check is answered). It supports hinge and slide finger joints, joint couplings
 (`graspbench.hands.couplings`: a step moves the joint's followers too) and every MuJoCo collider
-(box–box with the very post-filter `mj_collideGeoms` applies to its contacts); a scene outside that
+(box–box with the very post-filter `mj_collideGeoms` applies to its contacts), each called only where
+`mj_collision`'s own filters would call it (bounding spheres, the midphase's box tests down the bodies'
+BVH trees: `midphase_path`); a scene outside that
 gets an `EngineUnsupported` naming the reason, and `close_hand` then falls back to the reference
 loop with one warning per scene.
 """

@@ -11,14 +11,24 @@ links penetrate the object). Per pair, cheapest first:
    while a joint is blocked its actor's other steps revisit the same few configurations every
    iteration; on the LEAP hand this answers ~60 % of the distance and ~87 % of the collider queries);
 2. a lower bound on its distance: the last exact distance less `Σ_k |Δq_k|·charge_k` (`charge` =
-   how fast a unit of joint `k` can shrink the pair's distance, from `HandScene._joint_geom_radius`);
-   above `CLEAR` the pair certainly does not penetrate;
+   how fast a unit of joint `k` can shrink the pair's distance, from `HandScene._joint_geom_radius`),
+   or how far the geoms' points moved, or the gap to a plane that bounds a static geom (with the exact
+   support function of round finger geoms: sphere, capsule, cylinder, ellipsoid);
+   above `CLEAR` the pair certainly does not penetrate; for a pair penetrating at its reference (by
+   `mj_geomDistance`), that distance *plus* the motion bounds it from above: below `-CLEAR` it
+   certainly still penetrates (a penetration depth is 1-Lipschitz in the points' motion);
 3. the bounding-sphere distance and `mj_geomDistance` at poses from the kernel's own forward
    kinematics of the moved links: beyond ±`CLEAR` the sign is certain (the own kinematics differs
    from `mj_kinematics` by rounding, ~1e-16 m);
-4. within ±`CLEAR` of contact: `mj_kinematics` and the pair's own narrow-phase collider
+4. within ±`CLEAR` of contact: `mj_kinematics`, MuJoCo's own filters of `mj_collision` for the pair
+   (the bounding-sphere test and, for bodies with several geoms, the midphase `mj_collideOBB` tests
+   down both bodies' BVH trees: `_mujoco_filters_pass`), and the pair's own narrow-phase collider
    (`mjCOLLISIONFUNC`, called as `mj_collideGeoms` calls it: geoms ordered by type, the pair's
-   margin) — the reference's own computation, bit for bit.
+   margin) — the reference's own computation, bit for bit. (The filters matter at exact contact: a
+   mesh face resting on a face, where the collider's tolerance reports ~1e-11 m of penetration and
+   the midphase's boxes drop the pair; the broad phase's sweep-and-prune, on float32 bounds of whole
+   bodies' bounding spheres, is not replicated: it could differ only where two bodies' sphere boxes
+   meet within ~1e-7 m while their geoms touch.)
 
 A step of a joint also rewrites its coupled joints (`graspbench.hands.couplings.apply_followers`,
 the reference's own function), and the distance charges include them (each weighted by its
