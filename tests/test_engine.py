@@ -302,3 +302,50 @@ def test_touching_contacts_fallback_is_the_reference():
         np.testing.assert_array_equal(redo.contact_point[n][k], batch.contact_point[n][k])
         np.testing.assert_allclose(redo.contact_normal[n][k], batch.contact_normal[n][k], rtol=0, atol=_NORMAL_TOL)
         np.testing.assert_array_equal(redo.contact_distance[n][k], batch.contact_distance[n][k])
+
+
+def test_exact_support_of_round_geoms_bounds_their_surface():
+    """The plane bound's support function of spheres, capsules, cylinders (the Shadow Hand's finger
+    geoms) and ellipsoids: never below the largest projection of points on the geom's surface (it
+    must bound the geom), and within 1e-3 of it relative to the geom's size (it is that maximum, up
+    to the sampling), where the box-corner points it replaces overshoot a capsule by ~0.4 of its radius."""
+    from graspbench.sim.kernel import _support, _support_exact
+
+    rng = np.random.default_rng(8)
+    xml = """<mujoco><worldbody>
+      <geom type="sphere" size="0.011" pos="0.1 0 0" euler="10 20 30"/>
+      <geom type="capsule" size="0.009 0.02" pos="0 0.1 0" euler="40 -15 5"/>
+      <geom type="cylinder" size="0.012 0.015" pos="0 0 0.1" euler="-30 60 10"/>
+      <geom type="ellipsoid" size="0.01 0.02 0.015" pos="0.05 0.05 0" euler="5 5 70"/>
+    </worldbody></mujoco>"""
+    m = mujoco.MjModel.from_xml_string(xml)
+    d = mujoco.MjData(m)
+    mujoco.mj_kinematics(m, d)
+    u = rng.normal(size=(20000, 3))
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=np.float64)
+    kinds = np.asarray(m.geom_type, dtype=np.int64)
+    size = np.array(m.geom_size)
+    for g in range(m.ngeom):
+        r, hl = size[g, 0], size[g, 1]
+        if kinds[g] == mujoco.mjtGeom.mjGEOM_SPHERE:
+            local = r * u
+        elif kinds[g] == mujoco.mjtGeom.mjGEOM_CAPSULE:
+            local = np.concatenate([r * u + [0, 0, hl], r * u - [0, 0, hl]])
+        elif kinds[g] == mujoco.mjtGeom.mjGEOM_CYLINDER:
+            rim = np.c_[r * u[:, :2] / np.linalg.norm(u[:, :2], axis=1, keepdims=True), np.zeros(len(u))]
+            local = np.concatenate([rim + [0, 0, hl], rim - [0, 0, hl]])
+        else:
+            local = u * size[g]  # the ellipsoid's surface: a scaled sphere
+        pts = d.geom_xpos[g] + local @ d.geom_xmat[g].reshape(3, 3).T
+        box = corners * np.abs(local).max(axis=0)  # the local bounding box's corners, as geom_vert
+        ptr = np.array([0, 8], dtype=np.int64)
+        scale = float(np.abs(local).max())
+        for n in u[:50]:
+            sep = np.array([[*n, 0.0]])
+            gxpos, gxmat = d.geom_xpos[g:g + 1], d.geom_xmat[g:g + 1]
+            exact = _support_exact(0, sep, 0, kinds[g:g + 1], size[g:g + 1], ptr, box, gxpos, gxmat)
+            sampled = float((pts @ n).max())
+            assert exact >= sampled, (g, n)
+            assert exact - sampled <= 1e-3 * scale, (g, n, exact - sampled)  # the sampling: 20,000 directions
+            assert _support(0, sep, 0, ptr, box, gxpos, gxmat) >= exact - 1e-12
