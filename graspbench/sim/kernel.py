@@ -608,8 +608,8 @@ def close_batch(fn, M, D, qpos, xpos, xquat, xmat, gxpos, gxmat, geom_rbound, ge
                                                 if sep[p, 3] == np.inf:  # that plane, once per exact answer
                                                     sep[p, 3] = -_support_neg(h, sep, p, geom_vert_ptr, geom_vert,
                                                                               gxpos, gxmat)
-                                                lb2 = sep[p, 3] - _support_exact(g, sep, p, geom_kind, geom_size, geom_vert_ptr, geom_vert,
-                                                                                gxpos, gxmat)
+                                                lb2 = sep[p, 3] - _support_exact(g, sep, p, geom_kind, geom_size,
+                                                                                 geom_vert_ptr, geom_vert, gxpos, gxmat)
                                                 if lb2 > lb:
                                                     lb = lb2
                                             fresh = not lb > CLEAR
@@ -617,9 +617,11 @@ def close_batch(fn, M, D, qpos, xpos, xquat, xmat, gxpos, gxmat, geom_rbound, ge
                                             # penetrating at `ref`: its signed distance there plus how far
                                             # the geoms' points moved since bounds it from above (a
                                             # penetration depth is 1-Lipschitz in the points' motion)
-                                            ub = dpen[p] + _moved(g, ref_pose, p, 0, geom_vert_ptr, geom_vert, gxpos, gxmat)
+                                            ub = dpen[p] + _moved(g, ref_pose, p, 0, geom_vert_ptr, geom_vert,
+                                                                  gxpos, gxmat)
                                             if pair_i[p, 6]:
-                                                ub += _moved(h, ref_pose, p, 12, geom_vert_ptr, geom_vert, gxpos, gxmat)
+                                                ub += _moved(h, ref_pose, p, 12, geom_vert_ptr, geom_vert,
+                                                             gxpos, gxmat)
                                             if ub < -CLEAR:
                                                 pen = True
                                                 fresh = False
