@@ -3,6 +3,11 @@
 The hand of a row: `meta.hand` of its table1.json, else the hand of its task file (runs made before
 the hand was recorded); a run with `--hand H` lives under results/<task>@H/ and names H.
 
+Each row says how many objects the run evaluated ("objects") and whether it is its task as written
+("as written": False for a run whose evaluation objects, samples or copies differ from the task file's;
+marked ‡ in the Markdown). A table1.json from before these fields counts the objects of its per-object
+rows and is taken as written (`run_scope`).
+
 Rebuilt from the tables alone (never from a run in memory), so it is the same whoever builds it and
 whenever: no timestamps of its own, rows sorted by task, then Average Force Closure (best first).
 """
@@ -16,12 +21,14 @@ import warnings
 from pathlib import Path
 from typing import Any
 
-from graspbench.report import PAPER_HAND, FC_FOOTNOTE, PAPER_MEAN, protocol_value, read_table, table_protocols
+from graspbench.report import (FC_FOOTNOTE, PAPER_HAND, PAPER_MEAN, PAPER_TABLE1, PAPER_TASKS, protocol_value,
+                               read_table, table_protocols)
 
 PAPER_NAME = "paper (Schmidt et al. 2018)"
-# Tasks whose objects and protocol are the paper's, so the paper's mean belongs beside them.
-PAPER_TASKS = ("table1", "table1-quick")
-HEADER = ["task", "hand", "method", "protocol", "samples/object", "perturbations", "valid", "avg force closure", "fc lo",
+NOT_AS_WRITTEN = ("‡ not its task as written: the run's evaluation objects, samples or copies differ from the task "
+                  "file's (a subset or a modified run, in its own results folder)")
+HEADER = ["task", "hand", "method", "objects", "as written", "protocol", "samples/object", "perturbations", "valid",
+          "avg force closure", "fc lo",
           "fc hi", "avg force closure (colliding left out)", "quality", "avpp", "nominal fc", "epsilon", "failures",
           "r vs paper (fc)", "protocols", "commit", "date"]
 # Per protocol P (columns "P: <metric>"), after HEADER in the CSV; the Markdown's second table.
@@ -32,8 +39,38 @@ PROTOCOL_FIELDS = (("avg force closure", "force_closure"), ("avg force closure (
 PROTOCOL_ORDER = ("simox", "classical", "soft")
 
 
+def run_scope(doc: dict[str, Any]) -> dict[str, Any]:
+    """What a run evaluated, from its table1.json `doc`: {"objects": [names], "n_objects": int,
+    "as_written": bool}. Read from `meta` (else the top level); a table1.json from before these fields:
+    the objects of its per-object rows that have samples, as written. A field of the wrong type raises
+    a ValueError naming it."""
+    meta = doc.get("meta") or {}
+
+    def field(name: str) -> Any:
+        return meta[name] if name in meta else doc.get(name)
+
+    rows = (doc.get("table") or {}).get("objects") or []
+    objects = field("objects")
+    if objects is None:
+        objects = [str(r["object"]) for r in rows if isinstance(r, dict) and r.get("samples")]
+    elif not isinstance(objects, list) or not all(isinstance(o, str) for o in objects):
+        raise ValueError(f"table1.json: \"objects\" must be a list of object names, got {objects!r:.80}")
+    n = field("n_objects")
+    if n is None:
+        n = len(objects)
+    elif not isinstance(n, int) or isinstance(n, bool) or n < 0:
+        raise ValueError(f"table1.json: \"n_objects\" must be a whole number >= 0, got {n!r}")
+    written = field("as_written")
+    if written is None:
+        written = True
+    elif not isinstance(written, bool):
+        raise ValueError(f"table1.json: \"as_written\" must be true or false, got {written!r}")
+    return {"objects": list(objects), "n_objects": int(n), "as_written": written}
+
+
 def _row(path: Path, root: Path) -> dict[str, Any]:
     doc = read_table(path)
+    scope = run_scope(doc)
     meta, t = doc.get("meta", {}) or {}, doc["table"]
     m = t["mean"]
     task_dir, method_dir = path.parent.parent.name, path.parent.name
@@ -41,7 +78,8 @@ def _row(path: Path, root: Path) -> dict[str, Any]:
     names = table_protocols(t, meta)
     task = str(meta.get("task", task_dir))
     row = {
-        "task": task, "hand": hand_of(task, meta), "method": str(meta.get("method", method_dir)), "protocol": names[0],
+        "task": task, "hand": hand_of(task, meta), "method": str(meta.get("method", method_dir)),
+        "objects": scope["n_objects"], "as written": scope["as_written"], "protocol": names[0],
         "samples/object": meta.get("samples_per_object"), "perturbations": meta.get("perturbations"),
         "valid": m.get("valid"), "avg force closure": m.get("force_closure"), "fc lo": ci[0], "fc hi": ci[1],
         "avg force closure (colliding left out)": m.get("force_closure_valid"),
@@ -84,7 +122,8 @@ def collect(results_root: Path) -> list[dict[str, Any]]:
             warnings.warn(f"leaderboard: skipping {path}: {exc}")
     for task in sorted({r["task"] for r in rows} & set(PAPER_TASKS)):
         fc = PAPER_MEAN["force_closure"]  # one number; the paper does not say which denominator (both shown)
-        rows.append({"task": task, "hand": "armar3_right", "method": PAPER_NAME, "protocol": "simox", "samples/object": 256,
+        rows.append({"task": task, "hand": "armar3_right", "method": PAPER_NAME, "objects": len(PAPER_TABLE1),
+                     "as written": True, "protocol": "simox", "samples/object": 256,
                      "perturbations": 300, "valid": PAPER_MEAN["valid"], "avg force closure": fc,
                      "fc lo": None, "fc hi": None, "avg force closure (colliding left out)": fc,
                      "quality": PAPER_MEAN["quality"], "avpp": PAPER_MEAN["avpp"], "nominal fc": None,
@@ -115,7 +154,8 @@ def protocol_columns(rows: list[dict[str, Any]]) -> list[str]:
 
 
 def markdown(rows: list[dict[str, Any]]) -> str:
-    header = ["task", "hand", "method", "protocol", "samples/object", "perturbations", "valid", "avg force closure (95% CI)",
+    header = ["task", "hand", "method", "objects", "protocol", "samples/object", "perturbations", "valid",
+              "avg force closure (95% CI)",
               "avg FC, colliding copies left out", "quality", "AVPP necessary", "nominal FC", "classical ε", "failures",
               "r vs paper", "commit", "date"]
     lines = ["# Leaderboard", "",
@@ -125,14 +165,15 @@ def markdown(rows: list[dict[str, Any]]) -> str:
              "scored side by side, on the same executed grasps. Average Force Closure has two denominators: "
              "displaced copies that start in collision counted as failures, or left out. `r vs paper`: Pearson r of the "
              "run's per-object force closure (simox, colliding copies = failures) with the paper's Table I.", "",
-             "| " + " | ".join(header) + " |", "|" + "|".join(["---"] * 4 + ["---:"] * (len(header) - 4)) + "|"]
+             "| " + " | ".join(header) + " |", "|" + "|".join(["---"] * 3 + ["---:", "---"] + ["---:"] * (len(header) - 5)) + "|"]
     paper_mark = lambda r: " †" if r["method"] == PAPER_NAME else ""  # noqa: E731
     for r in rows:
         fc = _pct(r["avg force closure"]) + paper_mark(r)
         if r["fc lo"] is not None and r["fc hi"] is not None:
             fc += f" [{100 * r['fc lo']:.1f}–{100 * r['fc hi']:.1f}%]"
         fcv = r.get("avg force closure (colliding left out)")
-        cells = [r["task"], r["hand"], r["method"], r.get("protocol") or "–",
+        cells = [r["task"], r["hand"], r["method"] + ("" if r.get("as written", True) else " ‡"),
+                 "–" if r.get("objects") is None else str(r["objects"]), r.get("protocol") or "–",
                  "–" if r["samples/object"] is None else str(r["samples/object"]),
                  "–" if r["perturbations"] is None else str(r["perturbations"]), _pct(r["valid"]), fc,
                  ("not recorded" if fcv is None else _pct(fcv) + paper_mark(r)),
@@ -142,7 +183,8 @@ def markdown(rows: list[dict[str, Any]]) -> str:
                  "–" if not r["commit"] else f"`{str(r['commit'])[:10]}`", "–" if not r["date"] else str(r["date"])]
         lines.append("| " + " | ".join(cells) + " |")
     names = protocol_columns(rows)
-    lines += ["", FC_FOOTNOTE, "", "## Protocols side by side", "",
+    lines += ["", FC_FOOTNOTE, ""] + ([NOT_AS_WRITTEN, ""] if any(not r.get("as written", True) for r in rows) else [])
+    lines += ["## Protocols side by side", "",
               "Per protocol: average force closure with colliding copies counted as failures / left out, and the "
               "protocol's quality (Simox's for simox, the Ferrari–Canny ε for classical and soft). "
               "“not recorded”: the run did not score that protocol (nothing here is estimated).", ""]

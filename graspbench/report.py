@@ -122,6 +122,8 @@ PROTOCOL_METRICS: tuple[tuple[str, str, str, str], ...] = (
 )
 PAPER_UNDEFINED = "definition not given in the paper"
 PAPER_HAND = "armar3_right"  # the hand of the paper's Table I
+# Tasks whose objects and protocol are the paper's: with PAPER_HAND, their runs stand beside Table I.
+PAPER_TASKS = ("table1", "table1-quick")
 FC_FOOTNOTE = ("† The paper reports one Average Force Closure per object and does not say whether displaced copies "
                "that start in collision count as failures or are left out (" + PAPER_UNDEFINED + "); its value is "
                "shown beside both denominators.")

@@ -319,13 +319,17 @@ def size_label(curve: dict[str, Any]) -> str:
 
 
 def plot_curves(curves: list[dict[str, Any]], out: Path, *, title: str | None = None) -> Path:
-    """A PNG: force-closure rate (both denominators) against the scale, one line per curve, with 95% CIs."""
+    """A PNG: force-closure rate (both denominators) against the scale, one line per curve, with 95% CIs.
+    Each method keeps its colour (`graspbench.viz.method_colour`); the legend and the size note sit
+    outside the axes (they never cover data) and the note is wrapped, never cut."""
+    import textwrap
+
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from graspbench.viz import save_figure
+    from graspbench.viz import method_colour, save_figure
 
     fig, axes = plt.subplots(1, 2, figsize=(9.0, 3.6), sharey=True)
     for key, ax, label in [("rate_all", axes[0], "colliding copies count as failures (Table I)"),
@@ -335,19 +339,21 @@ def plot_curves(curves: list[dict[str, Any]], out: Path, *, title: str | None = 
             y = [p[key] for p in c["points"]]
             lo = [p[f"{key}_ci"][0] for p in c["points"]]
             hi = [p[f"{key}_ci"][1] for p in c["points"]]
-            (line,) = ax.plot(x, y, marker="o", label=c["method"])
+            (line,) = ax.plot(x, y, marker="o", label=c["method"], color=method_colour(c["method"]))
             ax.fill_between(x, lo, hi, color=line.get_color(), alpha=0.15, linewidth=0)
         ax.set_title(label, fontsize=9)
         ax.set_xlabel("perturbation scale (1 = ±10 mm / ±5°)")
         ax.set_ylim(0, 1.02)
         ax.grid(alpha=0.3)
     axes[0].set_ylabel("force-closure rate")
-    axes[0].legend(fontsize=8)
+    axes[1].legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.02, 1.0), borderaxespad=0.0, title="method",
+                   title_fontsize=8)
     sizes = sorted({size_label(c) for c in curves})
+    note = "\n".join(textwrap.wrap("; ".join(sizes), 150))
     fig.suptitle(title or "Robustness curves", fontsize=10)
-    fig.text(0.5, 0.01, "; ".join(sizes)[:220], ha="center", fontsize=7)
-    fig.tight_layout(rect=(0, 0.05, 1, 1))
-    return save_figure(fig, out)
+    fig.tight_layout()
+    fig.text(0.5, -0.01, note, ha="center", va="top", fontsize=7)
+    return save_figure(fig, out, bbox_inches="tight", pad_inches=0.1)  # legend and note outside: keep them whole
 
 
 def write_curve(folder: Path, curve: dict[str, Any]) -> dict[str, Path]:

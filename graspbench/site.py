@@ -17,9 +17,14 @@ Tables written before the protocol set (no "protocols" in table1.json) show thei
 denominator that leaves colliding copies out is then derived from samples.csv, and every other protocol
 is "not recorded in this run".
 
-A folder whose table1.json is missing or corrupt is listed as broken and everything else still builds.
-The output depends only on the results (no dates of its own), so rebuilding unchanged results changes
-no file. Nothing here prints; the CLI does.
+A folder whose table1.json is corrupt, or missing with no sign of a run, is listed as broken; one without
+table1.json but with evaluation chunks or a run's `.lock` is listed as incomplete (an interrupted or
+running run); everything else still builds. The output depends only on the results (no dates of its
+own), so rebuilding unchanged results changes no file: a file is written only when its bytes change,
+and every picture is keyed by the content of its inputs (`graspbench.site_plots`), so a rebuild after
+one run changed redraws that run's pictures only. Only runs of the paper's tasks with the paper's hand
+(`table1`, `table1-quick` with ARMAR-III) are set beside the paper's Table I. Nothing here prints; the
+CLI does.
 """
 
 from __future__ import annotations
@@ -28,28 +33,33 @@ import csv
 import html
 import json
 import math
-import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from graspbench.report import (COLUMNS, FC_FOOTNOTE, PAPER_KEYS, PAPER_MEAN, PROTOCOL_METRICS, protocol_dicts,
-                               protocol_label, protocol_value, read_table, table_protocols)
+from graspbench.report import (COLUMNS, FC_FOOTNOTE, PAPER_HAND, PAPER_MEAN, PAPER_TABLE1, PAPER_TASKS,
+                               PROTOCOL_METRICS, protocol_dicts, protocol_label, protocol_value, read_table,
+                               table_protocols)
+from graspbench.site_plots import (PictureCache, bars_inputs, curves_inputs, draw_bars, draw_curves, draw_examples,
+                                   examples_inputs)
 
 SKIP_FOLDERS = ("benchmarks", "site")
 COPIED_FILES = ("table1.json", "table1.csv", "provenance.json", "robustness_curve.json")
-EXAMPLES_WIDTH = 1000  # px: the example grid is resized to this width (JPEG) to keep the site small
+MISSING = "—"  # what a cell shows for a value that is not there (never Python's None)
 
 # A dozen lines of plain JavaScript instead of a vendored library: the only behaviour needed is
 # "click a header, sort the rows by that column" (numbers by their data-v value, empty cells last).
 SORT_JS = """\
 // Click a column header of a table.sortable to sort its rows (again: reverse). Cells sort by their
-// data-v attribute (a number; "" = no value, always last), else by their text.
+// data-v attribute (a number; "" = no value, always last), else by their text. A header's column is its
+// data-col attribute (two header rows: group headers span several columns and do not sort), else its index.
 document.querySelectorAll("table.sortable").forEach(function (table) {
-  var heads = table.tHead.rows[0].cells;
-  Array.prototype.forEach.call(heads, function (th, col) {
+  var heads = table.tHead.querySelectorAll("th");
+  Array.prototype.forEach.call(heads, function (th) {
+    if (th.colSpan > 1) { return; }
+    var col = th.hasAttribute("data-col") ? parseInt(th.getAttribute("data-col"), 10) : th.cellIndex;
     th.addEventListener("click", function () {
       var asc = th.getAttribute("aria-sort") !== "ascending";
       Array.prototype.forEach.call(heads, function (h) { h.removeAttribute("aria-sort"); });
@@ -84,6 +94,10 @@ div.wide { overflow-x: auto; }
 tfoot td { font-weight: 600; border-top: 2px solid #9aa7b1; }
 table.sortable th { cursor: pointer; user-select: none; }
 table.sortable th::after { content: " \\2195"; color: #9aa7b1; font-size: 0.8em; }
+table.sortable th.group { cursor: default; text-align: center; } table.sortable th.group::after { content: ""; }
+td.l.wrap { white-space: normal; } table.stack span.ci { display: block; }
+span.badge.alt { background: #7b4173; }
+td.nr { white-space: normal; color: #66727c; font-size: 0.9em; min-width: 5em; }
 table.sortable th[aria-sort="ascending"]::after { content: " \\2191"; color: #1d2125; }
 table.sortable th[aria-sort="descending"]::after { content: " \\2193"; color: #1d2125; }
 tr.paper td { background: #fff6d6; font-style: italic; }
@@ -92,6 +106,7 @@ span.badge { background: #c58a00; color: white; border-radius: 3px; padding: 0 0
 span.ci, span.paper { color: #66727c; font-size: 0.9em; }
 span.dagger { color: #c58a00; font-weight: 600; cursor: help; }
 .broken { background: #fde8e8; border-left: 4px solid #c0392b; padding: 0.4em 0.8em; }
+.incomplete { background: #fff4e0; border-left: 4px solid #c58a00; padding: 0.4em 0.8em; }
 .note { color: #4a555e; font-size: 0.9em; max-width: 70em; }
 img.plot { max-width: 100%; border: 1px solid #e3e8ec; }
 dl.prov { display: grid; grid-template-columns: max-content auto; gap: 0.15em 1em; font-size: 0.85em; }
@@ -148,21 +163,44 @@ class Run:
             v, ci = d.get("valid"), None
         return v, ci
 
+    @property
+    def scope(self) -> dict[str, Any]:
+        """{"objects", "n_objects", "as_written"}: what the run evaluated (`graspbench.leaderboard.run_scope`)."""
+        from graspbench.leaderboard import run_scope
+
+        return run_scope(self.doc)
+
+    @property
+    def beside_paper(self) -> bool:
+        """Whether the paper's Table I belongs beside this run: the paper's task and the paper's hand."""
+        return self.task in PAPER_TASKS and self.hand == PAPER_HAND
+
 
 @dataclass
 class Broken:
-    """A results folder that could not be read, with the reason (shown on the index)."""
+    """A results folder that could not be read, with the reason (shown on the index). `kind`: "broken"
+    (corrupt, or no table1.json and no sign of a run) or "incomplete" (no table1.json yet, but a run's
+    evaluation chunks or `.lock` are there: interrupted, or still running)."""
 
     folder: str
     reason: str
+    kind: str = "broken"
 
 
 @dataclass
 class SiteResult:
+    """A built site. `broken` and `incomplete`: the folders that are not runs; `files`: every file of
+    this build; `written`: those whose bytes changed (the rest were left untouched); `drawn` / `reused`:
+    the site-relative paths of the pictures drawn / reused by key (`graspbench.site_plots`)."""
+
     path: Path  # index.html
     runs: list[Run]
     broken: list[Broken]
     files: list[Path]
+    incomplete: list[Broken] = field(default_factory=list)
+    written: list[Path] = field(default_factory=list)
+    drawn: list[str] = field(default_factory=list)
+    reused: list[str] = field(default_factory=list)
 
 
 # ---------------------------------------------------------------------- reading the results
@@ -216,8 +254,18 @@ def fc_denominators(samples_csv: Path, perturbations: int) -> dict[str, Any]:
     return {"objects": objects, "mean": mean, "unrecoverable": bad}
 
 
+def _run_traces(folder: Path) -> list[str]:
+    """What shows that a run started writing `folder`: its `.lock`, evaluation chunks (empty: none)."""
+    traces = [".lock"] if (folder / ".lock").is_file() else []
+    chunks = folder / "chunks"
+    if chunks.is_dir() and any(chunks.glob("*.json")):
+        traces.append(f"{sum(1 for _ in chunks.glob('*.json'))} evaluation chunks")
+    return traces
+
+
 def collect_runs(results_root: Path) -> tuple[list[Run], list[Broken]]:
-    """Every `<task>/<method>/` folder under `results_root`: readable runs and broken ones."""
+    """Every `<task>/<method>/` folder under `results_root`: readable runs and the rest (`Broken`, with
+    kind "incomplete" for a run that has not written its table1.json yet)."""
     from graspbench.robustness_curve import read_curve
 
     root = Path(results_root)
@@ -230,7 +278,13 @@ def collect_runs(results_root: Path) -> tuple[list[Run], list[Broken]]:
             rel = f"{task_dir.name}/{folder.name}"
             path = folder / "table1.json"
             if not path.is_file():
-                broken.append(Broken(rel, "table1.json missing"))
+                traces = _run_traces(folder)
+                if traces:
+                    broken.append(Broken(rel, "incomplete: no table1.json yet (" + ", ".join(traces) + "): the run was "
+                                         "interrupted or is still running; run it again to finish it",
+                                         "incomplete"))
+                else:
+                    broken.append(Broken(rel, "table1.json missing"))
                 continue
             try:
                 doc = read_table(path)
@@ -274,10 +328,15 @@ def _num(v: Any) -> float | None:
     return float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) else None
 
 
+def _t(v: Any) -> str:
+    """A value as page text: `MISSING` for None or "", never "None"."""
+    return MISSING if v is None or v == "" else str(v)
+
+
 def _fmt(kind: str, v: Any) -> str:
     v = _num(v)
     if v is None:
-        return "–"
+        return MISSING
     return {"rate": f"{100 * v:.1f}%", "score": f"{v:.3f}", "epsilon": f"{v:.4f}", "mm": f"{v:.1f} mm"}.get(
         kind, str(int(v)))
 
@@ -305,105 +364,58 @@ def _page(title: str, body: str, depth: int) -> str:
             f'curves</a></nav></header>\n{body}\n<script src="{up}sort.js"></script>\n</body>\n</html>\n')
 
 
-# ---------------------------------------------------------------------- pictures
-def _plot_bars(run: Run, out: Path) -> Path:
-    """Per-object bar charts (valid, Average Force Closure, quality, AVPP) with 95% CIs and the paper's values."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from graspbench.viz import save_figure
-
-    rows = [r for r in run.table["objects"] if r.get("samples")]
-    names = [r["object"] for r in rows]
-    paper = run.table.get("paper", {}).get("objects", {})
-    cols = {c.key: c for c in COLUMNS}
-    fig, axes = plt.subplots(2, 2, figsize=(12.0, 6.6), sharex=True)
-    x = np.arange(len(names))
-    for ax, key in zip(axes.ravel(), PAPER_KEYS):
-        y = np.array([_num(r.get(key)) or 0.0 for r in rows])
-        ci = np.array([[(_num((r.get(f"{key}_ci") or [None, None])[i]) or y[j]) for i in (0, 1)]
-                       for j, r in enumerate(rows)]).reshape(-1, 2)
-        err = np.vstack([np.clip(y - ci[:, 0], 0, None), np.clip(ci[:, 1] - y, 0, None)]) if len(rows) else None
-        ax.bar(x, y, color="#4c8cbf", yerr=err, capsize=2, error_kw={"elinewidth": 0.8}, label="ours (95% CI)")
-        px = [i for i, n in enumerate(names) if n in paper]
-        if px:
-            ax.plot(px, [paper[names[i]][key] for i in px], "D", color="#c58a00", markersize=4, label="paper")
-        ax.set_title(cols[key].header, fontsize=10)
-        ax.grid(axis="y", alpha=0.3)
-        if cols[key].kind == "rate":
-            ax.set_ylim(0, 1.05)
-    for ax in axes[1]:
-        ax.set_xticks(x, names, rotation=60, ha="right", fontsize=8)
-    axes[0, 0].legend(fontsize=8, loc="lower left")
-    fig.suptitle(f"{run.task}, {run.method}: per object ({run.meta.get('samples_per_object', '?')} samples each)",
-                 fontsize=10)
-    fig.tight_layout()
-    return save_figure(fig, out, dpi=80)
-
-
-def _resize_examples(src: Path, out: Path) -> Path:
-    """examples.png as a JPEG at most `EXAMPLES_WIDTH` px wide (the grid is drawn at 1600 px)."""
-    import io
-
-    from PIL import Image
-
-    from graspbench.io import atomic_write_bytes
-
-    with Image.open(src) as im:
-        im = im.convert("RGB")
-        if im.width > EXAMPLES_WIDTH:
-            im = im.resize((EXAMPLES_WIDTH, round(im.height * EXAMPLES_WIDTH / im.width)), Image.LANCZOS)
-        buf = io.BytesIO()
-        im.save(buf, format="JPEG", quality=78, optimize=True)
-    return atomic_write_bytes(out, buf.getvalue())
-
-
 # ---------------------------------------------------------------------- pages
-def _leaderboard(runs: list[Run]) -> str:
-    from graspbench.leaderboard import PAPER_NAME, PAPER_TASKS
+def _method_cell(r: Run) -> str:
+    """The method's name, linked to its page, and the mark of a run that is not its task as written."""
+    mark = ("" if r.scope["as_written"] else
+            '<span class="badge alt" title="not its task as written: the evaluation objects, samples or copies '
+            'differ from the task file’s">‡ subset</span>')
+    return f'<td class="l"><a href="{_e(r.page)}">{_e(r.method)}</a>{mark}</td>'
 
-    head = ["task", "hand", "method", "samples / object", "perturbations", "valid", "avg force closure [95% CI]",
-            "FC, colliding copies left out", "quality", "AVPP necessary", "nominal FC", "classical ε", "failures",
-            "protocol", "commit", "date"]
-    lines = ['<div class="wide"><table class="sortable" id="leaderboard"><thead><tr>' + "".join(f"<th>{_e(h)}</th>" for h in head)
-             + "</tr></thead><tbody>"]
+
+def _leaderboard(runs: list[Run]) -> str:
+    """The leaderboard table: narrow enough for a 1,400 px window (nominal FC, classical ε, commit and
+    date are on each run's page; the CI sits under its value)."""
+    from graspbench.leaderboard import NOT_AS_WRITTEN, PAPER_NAME
+
+    head = ["task", "hand", "method", "objects", "samples / object", "copies", "valid", "avg force closure [95% CI]",
+            "FC, colliding copies left out", "quality", "AVPP necessary", "failures", "protocols"]
+    lines = ['<div class="wide"><table class="sortable stack" id="leaderboard"><thead><tr>'
+             + "".join(f"<th>{_e(h)}</th>" for h in head) + "</tr></thead><tbody>"]
 
     entries: list[tuple[tuple, str]] = []  # (task, -force closure, method): the order of leaderboard.md
     for r in runs:
         m, meta = r.table["mean"], r.meta
         den = r.value(m, r.protocols[0], "force_closure_valid")[0]
-        commit = str(meta.get("commit") or "")
         entries.append(((r.task, -(_num(m.get("force_closure")) or -1.0), r.method),
-            "<tr>" + f'<td class="l">{_e(r.task)}</td><td class="l">{_e(r.hand)}</td>'
-            + f'<td class="l"><a href="{_e(r.page)}">{_e(r.method)}</a></td>'
+            "<tr>" + f'<td class="l">{_e(r.task)}</td><td class="l">{_e(r.hand)}</td>' + _method_cell(r)
+            + _td(r.scope["n_objects"], "count")
             + _td(meta.get("samples_per_object"), "count") + _td(meta.get("perturbations"), "count")
             + _td(m.get("valid"), "rate") + _td(m.get("force_closure"), "rate", _ci("rate", m.get("force_closure_ci")))
             + (_td(den, "rate") if den is not None else '<td data-v="">not recorded</td>')
-            + _td(m.get("quality"), "score") + _td(m.get("avpp"), "rate") + _td(m.get("nominal_force_closure"), "rate")
-            + _td(m.get("epsilon"), "epsilon") + _td(m.get("failures"), "count")
-            + f'<td class="l">{_e(" · ".join(r.protocols))}</td><td class="l"><code>{_e(commit[:10])}</code></td>'
-            + f'<td class="l">{_e(meta.get("date", ""))}</td></tr>'))
+            + _td(m.get("quality"), _score_kind(r.protocols[0], r)) + _td(m.get("avpp"), "rate")
+            + _td(m.get("failures"), "count")
+            + f'<td class="l wrap">{_e(" · ".join(r.protocols))}</td></tr>'))
     for task in sorted({r.task for r in runs} & set(PAPER_TASKS)):
-        hands = sorted({r.hand for r in runs if r.task == task})
         entries.append(((task, -PAPER_MEAN["force_closure"], PAPER_NAME),
-            f'<tr class="paper"><td class="l">{_e(task)}</td><td class="l">{_e(", ".join(hands))}</td>'
+            f'<tr class="paper"><td class="l">{_e(task)}</td><td class="l">{_e(PAPER_HAND)}</td>'
             f'<td class="l" title="{_e(PAPER_NAME)}">Schmidt et al. 2018<span class="badge">paper</span></td>'
-            + '<td data-v="256">256</td><td data-v="300">300</td>'
+            + _td(len(PAPER_TABLE1), "count") + '<td data-v="256">256</td><td data-v="300">300</td>'
             + _td(PAPER_MEAN["valid"], "rate") + _td(PAPER_MEAN["force_closure"], "rate", _DAGGER)
             + _td(PAPER_MEAN["force_closure"], "rate", _DAGGER) + _td(PAPER_MEAN["quality"], "score")
-            + _td(PAPER_MEAN["avpp"], "rate")
-            + '<td data-v="">–</td><td data-v="">–</td><td data-v="">–</td><td class="l">Simox</td>'
-            + '<td class="l">–</td><td class="l">–</td></tr>'))
+            + _td(PAPER_MEAN["avpp"], "rate") + f'<td data-v="">{MISSING}</td><td class="l">Simox</td></tr>'))
     lines += [h for _, h in sorted(entries, key=lambda e: e[0])]
     lines.append("</tbody></table></div>")
-    lines.append(f'<p class="note">Each run\u2019s headline protocol (the first of column “protocol”). {_e(FC_FOOTNOTE)}</p>')
+    notes = ["Each run’s headline protocol (the first of column “protocols”); “copies”: the displaced copies per "
+             "grasp. Nominal FC, classical ε, commit and date: on each run’s page.", FC_FOOTNOTE]
+    if any(not r.scope["as_written"] for r in runs):
+        notes.append(NOT_AS_WRITTEN)
+    lines.append('<p class="note">' + " ".join(_e(n) for n in notes) + "</p>")
     return "\n".join(lines)
 
 
 _DAGGER = ' <span class="dagger" title="definition not given in the paper">†</span>'
-_NOT_RECORDED = '<td data-v="">not recorded in this run</td>'
+_NOT_RECORDED = '<td data-v="" class="nr">not recorded in this run</td>'
 PROTOCOL_ORDER = ("simox", "classical", "soft")
 
 
@@ -419,21 +431,27 @@ def _score_kind(name: str, run: Run | None = None) -> str:
 
 
 def _protocols(runs: list[Run]) -> str:
+    """Every run under every protocol: two header rows (a protocol over its three columns)."""
     names = _protocol_names(runs)
-    head = ["task", "method"] + [f"{p}: avg FC (colliding = failure)" for p in names] + \
-           [f"{p}: avg FC (colliding left out)" for p in names] + [f"{p}: quality" for p in names]
-    out = ['<div class="wide"><table class="sortable" id="protocols"><thead><tr>'
-           + "".join(f"<th>{_e(h)}</th>" for h in head) + "</tr></thead><tbody>"]
-    for r in sorted(runs, key=lambda r: (r.task, r.method)):
+    sub = (("force_closure", "FC, colliding = failure"), ("force_closure_valid", "FC, colliding left out"),
+           ("quality", "quality"))
+    fixed = ["task", "hand", "method", "headline protocol"]
+    row1 = "".join(f'<th rowspan="2" data-col="{i}">{_e(h)}</th>' for i, h in enumerate(fixed)) + "".join(
+        f'<th class="group" colspan="{len(sub)}">{_e(p)}</th>' for p in names)
+    row2 = "".join(f'<th data-col="{len(fixed) + j * len(sub) + i}">{_e(h)}</th>' for j, _p in enumerate(names)
+                   for i, (_k, h) in enumerate(sub))
+    out = ['<div class="wide"><table class="sortable" id="protocols"><thead>'
+           f"<tr>{row1}</tr><tr>{row2}</tr></thead><tbody>"]
+    for r in sorted(runs, key=lambda r: (r.task, r.hand, r.method)):
         m = r.table["mean"]
-        cells = {k: [] for k in ("force_closure", "force_closure_valid", "quality")}
+        cells = []
         for p in names:
-            for k in cells:
+            for k, _h in sub:
                 v, _ci = r.value(m, p, k) if p in r.protocols else (None, None)
-                cells[k].append(_td(v, _score_kind(p, r) if k == "quality" else "rate") if v is not None
-                                else _NOT_RECORDED)
-        out.append(f'<tr><td class="l">{_e(r.task)}</td><td class="l"><a href="{_e(r.page)}">{_e(r.method)}</a></td>'
-                   + "".join(c for k in cells for c in cells[k]) + "</tr>")
+                cells.append(_td(v, _score_kind(p, r) if k == "quality" else "rate") if v is not None
+                             else _NOT_RECORDED)
+        out.append(f'<tr><td class="l">{_e(r.task)}</td><td class="l">{_e(r.hand)}</td>' + _method_cell(r)
+                   + f'<td class="l">{_e(r.protocols[0])}</td>' + "".join(cells) + "</tr>")
     out.append("</tbody></table></div>")
     return "\n".join(out)
 
@@ -448,10 +466,10 @@ def _protocol_section(run: Run) -> list[str]:
             "closing per pose). Average Force Closure with displaced copies that start in collision counted as "
             "failures (Simox’s <code>forceClosureRateCol</code>) and left out (Simox’s "
             "<code>forceClosureRate</code>). Quality: Simox’s for simox, the Ferrari–Canny ε for classical and "
-            "soft. " + _e(FC_FOOTNOTE) + "</p>"]
+            "soft." + (" " + _e(FC_FOOTNOTE) if run.beside_paper else "") + "</p>"]
     body.append('<table class="sortable" id="protocol-means"><thead><tr><th>protocol</th>'
                 + "".join(f"<th>{_e(h)}</th>" for _k, h, _kind in metrics) + "</tr></thead><tbody>")
-    p_mean = t.get("paper", {}).get("mean", {})
+    p_mean = t.get("paper", {}).get("mean", {}) if run.beside_paper else {}
     if p_mean and "simox" in names:
         body.append('<tr class="paper"><td class="l">paper (Schmidt et al. 2018, Simox)<span class="badge">paper'
                     "</span></td>" + _td(p_mean.get("force_closure"), "rate", _DAGGER)
@@ -490,7 +508,7 @@ def _protocol_section(run: Run) -> list[str]:
                     '<table id="protocol-values"><thead><tr><th>field</th>'
                     + "".join(f"<th>{_e(p)}</th>" for p in names if p in dicts) + "</tr></thead><tbody>"
                     + "".join(f'<tr><td class="l">{_e(f)}</td>'
-                              + "".join(f'<td class="l"><code>{_e(dicts[p].get(f, "–"))}</code></td>'
+                              + "".join(f'<td class="l"><code>{_e(_t(dicts[p].get(f)))}</code></td>'
                                         for p in names if p in dicts) + "</tr>" for f in fields)
                     + "</tbody></table>")
     else:
@@ -523,35 +541,45 @@ def _curve_note(curve: dict[str, Any]) -> str:
     checked = curve.get("checked_against_samples_csv")
     chk = (f" Re-executed grasps checked against samples.csv: {checked}, disagreeing: {len(mism)}."
            if curve.get("source") == "recompute" else "")
-    return (f'<p class="note">Size: {_e(size_label(curve))}; seed {_e(curve.get("seed"))}. Rates are over valid '
+    return (f'<p class="note">Size: {_e(size_label(curve))}; seed {_e(_t(curve.get("seed")))}. Rates are over valid '
             f"grasps only.{_e(extra)}{_e(chk)}</p>")
 
 
 def _run_page(run: Run, images: dict[str, str]) -> str:
     t, meta = run.table, run.meta
-    paper = t.get("paper", {})
+    paper = t.get("paper", {}) if run.beside_paper else {}  # the paper's values are ARMAR-III's on its tasks
     p_obj, p_mean = paper.get("objects", {}), paper.get("mean", {})
     den = run.denominators or {}
     cols = {c.key: c for c in COLUMNS}
     names = run.protocols
     simox_head = _score_kind(names[0], run) == "score"
-    fc_paper = " (paper †)" if simox_head else ""
-    head = (["object", "samples", cols["valid"].header + " (paper)",
+    with_paper = run.beside_paper
+    pp = " (paper)" if with_paper else ""
+    fc_paper = " (paper †)" if simox_head and with_paper else ""
+    head = (["object", "samples", cols["valid"].header + pp,
              "Average Force Closure, colliding copies = failures" + fc_paper,
              "Average Force Closure, colliding copies left out" + fc_paper,
-             cols["quality"].header + (" (paper)" if simox_head else ""), cols["avpp"].header + " (paper)",
+             cols["quality"].header + (pp if simox_head else ""), cols["avpp"].header + pp,
              "nominal FC", "classical ε", "AVPP distance", "failures"])
+    scope = run.scope
+    objects = f"{scope['n_objects']} objects"
+    if not scope["as_written"]:
+        objects += " (not its task as written: a subset or modified run)"
     body = [f'<p class="note">Task <code>{_e(run.task)}</code>, hand <code>{_e(run.hand)}</code>, method '
-            f'<code>{_e(run.method)}</code>: {_e(meta.get("samples_per_object", "?"))} samples per object, '
-            f'{_e(meta.get("perturbations", "?"))} displaced copies per grasp, quality protocols '
+            f'<code>{_e(run.method)}</code>: {_e(objects)}, {_e(_t(meta.get("samples_per_object")))} samples per '
+            f'object, {_e(_t(meta.get("perturbations")))} displaced copies per grasp, quality protocols '
             f'<code>{_e(", ".join(names))}</code> (the table below is the headline, <code>{_e(names[0])}</code>; '
-            '<a href="#protocols">all side by side</a>). Each cell: ours, its 95% bootstrap CI, and the paper’s '
-            "value on the paper’s object of that name (ours are graspbench’s stand-ins; for orientation, not an exact "
-            "match; the paper’s force closure and quality are Simox’s, so they stand beside the simox protocol "
-            "only). Click a header to sort.</p>"]
+            '<a href="#protocols">all side by side</a>). '
+            + ("Each cell: ours, its 95% bootstrap CI, and the paper’s value on the paper’s object of that name (ours "
+               "are graspbench’s stand-ins; for orientation, not an exact match; the paper’s force closure and quality "
+               "are Simox’s, so they stand beside the simox protocol only). " if with_paper else
+               "Each cell: the value and its 95% bootstrap CI. The paper’s values are not shown: they belong to the "
+               f"paper’s tasks ({', '.join(PAPER_TASKS)}) with its hand ({PAPER_HAND}). ")
+            + "Click a header to sort.</p>"]
     for prob in run.problems:
         body.append(f'<p class="broken">{_e(prob)}</p>')
-    body.append(f'<h2 id="table">Per-object results beside the paper (protocol {_e(names[0])})</h2>')
+    body.append(f'<h2 id="table">Table I: per-object results beside the paper (protocol {_e(names[0])})</h2>'
+                if with_paper else f'<h2 id="table">Per-object results (protocol {_e(names[0])})</h2>')
     body.append('<div class="wide"><table class="sortable" id="objects"><thead><tr>' + "".join(f"<th>{_e(h)}</th>" for h in head)
                 + "</tr></thead><tbody>")
 
@@ -559,7 +587,7 @@ def _run_page(run: Run, images: dict[str, str]) -> str:
         cells = [f'<td class="l">{_e(r["object"])}</td>', _td(r.get("samples"), "count")]
         for k, pk in (("valid", "valid"), ("force_closure", "force_closure"), ("force_closure_valid", "force_closure"),
                       ("quality", "quality"), ("avpp", "avpp")):
-            kind = cols[k].kind
+            kind = _score_kind(names[0], run) if k == "quality" else cols[k].kind
             v, ci = (r.get(k), r.get(f"{k}_ci")) if k != "force_closure_valid" else run.value(r, names[0], k)
             shown = pk in ("valid", "avpp") or simox_head
             mark = _DAGGER if pk == "force_closure" else ""
@@ -574,7 +602,7 @@ def _run_page(run: Run, images: dict[str, str]) -> str:
     for r in t["objects"]:
         body.append(row(r, p_obj.get(r["object"], {})))
     body.append("</tbody><tfoot>" + row(t["mean"], p_mean, ' class="mean"') + "</tfoot></table></div>")
-    if simox_head:
+    if simox_head and with_paper:
         body.append(f'<p class="note">{_e(FC_FOOTNOTE)}</p>')
     if "bars" in images:
         body.append('<h2 id="bars">Per object, with 95% confidence intervals</h2>'
@@ -623,7 +651,7 @@ def _run_page(run: Run, images: dict[str, str]) -> str:
     body.append('<h2 id="provenance">Provenance</h2><dl class="prov">')
     for k in sorted(meta):
         v = meta[k]
-        body.append(f"<dt>{_e(k)}</dt><dd>{_e(json.dumps(v, sort_keys=True) if isinstance(v, (dict, list)) else v)}</dd>")
+        body.append(f"<dt>{_e(k)}</dt><dd>{_e(json.dumps(v, sort_keys=True) if isinstance(v, (dict, list)) else _t(v))}</dd>")
     body.append("</dl>")
     links = " · ".join(f'<a href="{_e(f)}">{_e(Path(f).name)}</a>' for f in images.get("files", []))
     body.append(f'<p class="note">Files: {links}. Per-sample records: <code>results/{_e(run.task)}/'
@@ -635,17 +663,25 @@ def _other_protocols(run: Run) -> list[str]:
     return [p for p in PROTOCOL_ORDER if p not in run.protocols] or ["none"]
 
 
+def _folders_table(items: list[Broken], table_id: str, cls: str) -> str:
+    return (f'<table id="{table_id}"><thead><tr><th>folder</th><th>reason</th></tr></thead><tbody>'
+            + "".join(f'<tr class="{cls}"><td class="l"><code>results/{_e(b.folder)}</code></td>'
+                      f'<td class="l wrap">{_e(b.reason)}</td></tr>' for b in items) + "</tbody></table>")
+
+
 def _index(runs: list[Run], broken: list[Broken], curve_images: dict[str, str], notes: list[str]) -> str:
     body = ['<p class="note">Schmidt et al. (ICRA 2018), Table I, reproduced in MuJoCo: every result folder under '
             "<code>results/</code>, means over the evaluation objects. The highlighted row is the paper’s (the mean "
-            "of its Table I). Click a column header to sort; click a method for its per-object page. Rebuilt by "
-            "<code>python -m graspbench report</code>.</p>", '<h2 id="leaderboard-h">Leaderboard</h2>', _leaderboard(runs)]
+            "of its Table I), beside the paper’s tasks. Click a column header to sort; click a method for its "
+            "per-object page. Rebuilt by <code>python -m graspbench report</code>.</p>",
+            '<h2 id="leaderboard-h">Leaderboard</h2>', _leaderboard(runs)]
     body.append('<h2 id="protocols">Protocol comparison</h2><p class="note">Average Force Closure under each quality '
                 "protocol and both denominators — displaced copies that start in collision counted as failures or "
                 "left out — and each protocol’s quality (Simox’s for simox, the Ferrari–Canny ε for classical and "
-                "soft), all on the same executed grasps of a run. For runs older than the protocol set the left-out "
-                "denominator is derived from samples.csv. A protocol a run did not score is “not recorded in this "
-                "run”: nothing here is estimated. " + _e(FC_FOOTNOTE) + "</p>")
+                "soft), all on the same executed grasps of a run; “headline protocol”: the one of the run’s "
+                "leaderboard row. For runs older than the protocol set the left-out denominator is derived from "
+                "samples.csv. A protocol a run did not score is “not recorded in this run”: nothing here is "
+                "estimated. " + _e(FC_FOOTNOTE) + "</p>")
     body.append(_protocols(runs))
     body.append('<h2 id="curves">Robustness curves</h2>')
     if curve_images:
@@ -658,23 +694,68 @@ def _index(runs: list[Run], broken: list[Broken], curve_images: dict[str, str], 
         body.append('<p class="note">No robustness_curve.json in any result folder yet: <code>python -m graspbench '
                     "robustness-curve --task TASK --method METHOD</code>.</p>")
     body += [f'<p class="broken">{_e(n)}</p>' for n in notes]
+    incomplete = [b for b in broken if b.kind == "incomplete"]
+    broken = [b for b in broken if b.kind != "incomplete"]
+    if incomplete:
+        body.append('<h2 id="incomplete">Incomplete runs</h2><p class="note">Result folders without a table1.json '
+                    "yet, where a run has started (interrupted, or still running): not on the leaderboard until "
+                    "the run finishes.</p>" + _folders_table(incomplete, "incomplete-table", "incomplete"))
     body.append('<h2 id="broken">Result folders that could not be read</h2>')
     if broken:
-        body.append('<table id="broken-table"><thead><tr><th>folder</th><th>reason</th></tr></thead><tbody>'
-                    + "".join(f'<tr class="broken"><td class="l"><code>results/{_e(b.folder)}</code></td>'
-                              f'<td class="l">{_e(b.reason)}</td></tr>' for b in broken) + "</tbody></table>")
+        body.append(_folders_table(broken, "broken-table", "broken"))
     else:
         body.append('<p class="note">None.</p>')
-    return _page("graspbench — Table I leaderboard", "\n".join(body), 0)
+    return _page("graspbench — leaderboard", "\n".join(body), 0)
 
 
 # ---------------------------------------------------------------------- the site
+class _Writer:
+    """Writes a site file only when its bytes change (an unchanged file keeps its mtime); remembers every
+    file of the build (`files`) and the ones written (`written`)."""
+
+    def __init__(self):
+        self.files: list[Path] = []
+        self.written: list[Path] = []
+
+    def text(self, path: Path, text: str) -> Path:
+        return self.data(path, text.encode("utf-8"))
+
+    def data(self, path: Path, data: bytes) -> Path:
+        from graspbench.io import atomic_write_bytes
+
+        path = Path(path)
+        if not (path.is_file() and path.read_bytes() == data):
+            path.parent.mkdir(parents=True, exist_ok=True)
+            atomic_write_bytes(path, data)
+            self.written.append(path)
+        self.files.append(path)
+        return path
+
+
+def _remove_stale(out: Path, keep: set[Path]) -> None:
+    """Delete what an earlier build wrote that this one did not: files under runs/, curves-*.png, and
+    the folders left empty (screenshots/ and anything else is left alone)."""
+    keep = {p.resolve() for p in keep}
+    runs = out / "runs"
+    if runs.is_dir():
+        for p in sorted(runs.rglob("*"), key=lambda p: len(p.parts), reverse=True):
+            if p.is_file() and p.resolve() not in keep:
+                p.unlink()
+            elif p.is_dir() and not any(p.iterdir()):
+                p.rmdir()
+    for p in out.glob("curves-*.png"):
+        if p.resolve() not in keep:
+            p.unlink()
+
+
 def build_site(results_root: Path | None = None, out: Path | None = None) -> SiteResult:
     """Write the site for `results_root` (default: the results folder) into `out` (default:
-    `<results_root>/site`), replacing what a previous build wrote there (screenshots/ is kept)."""
-    from graspbench.io import atomic_write_text
+    `<results_root>/site`), replacing what a previous build wrote there (screenshots/ is kept).
+
+    Incremental: a file is written only when its bytes change, and a picture is drawn only when the key
+    of its inputs differs from the one recorded in `out/pictures.json` (`graspbench.site_plots`);
+    what an earlier build wrote for a run that is gone is deleted."""
     from graspbench.paths import results_dir
-    from graspbench.robustness_curve import plot_curves
 
     root = Path(results_root) if results_root is not None else results_dir()
     out = Path(out) if out is not None else root / "site"
@@ -682,49 +763,61 @@ def build_site(results_root: Path | None = None, out: Path | None = None) -> Sit
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise SiteError(f"cannot write the site into {out}: {exc}") from exc
-    if (out / "runs").is_dir():
-        shutil.rmtree(out / "runs")
-    for stale in out.glob("curves-*.png"):
-        stale.unlink()
     runs, broken = collect_runs(root)
-    files = [atomic_write_text(out / "style.css", CSS), atomic_write_text(out / "sort.js", SORT_JS)]
+    w = _Writer()
+    cache = PictureCache(out)
+    w.text(out / "style.css", CSS)
+    w.text(out / "sort.js", SORT_JS)
     for run in runs:
         d = out / "runs" / run.slug
-        d.mkdir(parents=True, exist_ok=True)
         images: dict[str, Any] = {"files": []}
         rel = f"{run.slug}/"
         try:
-            files.append(_plot_bars(run, d / "bars.png"))
+            title = (f"{run.task}, {run.hand}, {run.method}: per object "
+                     f"({_t(run.meta.get('samples_per_object'))} samples each)")
+            w.files.append(cache.picture(f"runs/{rel}bars.png", "bars",
+                                         bars_inputs(run.table, title=title, with_paper=run.beside_paper), draw_bars))
             images["bars"] = rel + "bars.png"
         except Exception as exc:  # a picture must never cost the page
             run.problems.append(f"bar charts not drawn: {type(exc).__name__}: {exc}")
-        if (run.folder / "examples.png").is_file():
+        src = run.folder / "examples.png"
+        if src.is_file():
             try:
-                files.append(_resize_examples(run.folder / "examples.png", d / "examples.jpg"))
+                w.files.append(cache.picture(f"runs/{rel}examples.jpg", "examples", examples_inputs(src),
+                                             draw_examples(src)))
                 images["examples"] = rel + "examples.jpg"
             except Exception as exc:
                 run.problems.append(f"examples.png unreadable: {type(exc).__name__}: {exc}")
         if run.curve is not None:
             try:
-                files.append(plot_curves([run.curve], d / "robustness_curve.png",
-                                         title=f"Robustness curve — {run.task}, {run.method}"))
+                inputs = curves_inputs([run.curve], title=f"Robustness curve — {run.task}, {run.method}")
+                w.files.append(cache.picture(f"runs/{rel}robustness_curve.png", "curves", inputs, draw_curves))
                 images["curve"] = rel + "robustness_curve.png"
             except Exception as exc:
                 run.problems.append(f"robustness curve not drawn: {type(exc).__name__}: {exc}")
         for name in COPIED_FILES:
             if (run.folder / name).is_file():
-                files.append(Path(shutil.copyfile(run.folder / name, d / name)))
+                w.data(d / name, (run.folder / name).read_bytes())
                 images["files"].append(rel + name)
-        files.append(atomic_write_text(out / run.page, _run_page(run, images)))
+        w.text(out / run.page, _run_page(run, images))
     curve_images, notes = {}, []
     for task in sorted({r.task for r in runs if r.curve is not None}):
         curves = [r.curve for r in sorted(runs, key=lambda r: r.method) if r.task == task and r.curve is not None]
         try:
             name = f"curves-{task}.png"
-            files.append(plot_curves(curves, out / name, title=f"Robustness curves — {task}"))
+            w.files.append(cache.picture(name, "curves", curves_inputs(curves, title=f"Robustness curves — {task}"),
+                                         draw_curves))
             curve_images[task] = name
         except Exception as exc:
             notes.append(f"{task}: robustness curves not drawn: {type(exc).__name__}: {exc}")
-    index = atomic_write_text(out / "index.html", _index(runs, broken, curve_images, notes))
-    files.append(index)
-    return SiteResult(index, runs, broken, files)
+    index = w.text(out / "index.html", _index(runs, broken, curve_images, notes))
+    _remove_stale(out, set(w.files))
+    manifest = out / "pictures.json"
+    before = manifest.read_bytes() if manifest.is_file() else None
+    w.files.append(cache.save())
+    if manifest.read_bytes() != before:
+        w.written.append(manifest)
+    w.written += [out / r for r in cache.drawn]
+    return SiteResult(index, runs, [b for b in broken if b.kind != "incomplete"], w.files,
+                      incomplete=[b for b in broken if b.kind == "incomplete"], written=w.written,
+                      drawn=list(cache.drawn), reused=list(cache.reused))

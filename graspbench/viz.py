@@ -63,3 +63,22 @@ def save_figure(fig, path: str | Path, **savefig_kwargs) -> Path:
     fig.savefig(buf, format="png", **savefig_kwargs)
     plt.close(fig)
     return atomic_write_bytes(path, buf.getvalue())
+
+
+# A method's colour in every plot: a fixed table for the shipped methods and the paper, else a stable
+# hash (CRC-32 of the name, never Python's per-process hash()) into a palette, so adding a method never
+# recolours the others.
+METHOD_COLOURS: dict[str, str] = {"dcnn": "#1f77b4", "oracle": "#2ca02c", "centroid": "#ff7f0e", "random": "#7f7f7f",
+                                  "paper": "#c58a00"}
+PALETTE: tuple[str, ...] = ("#d62728", "#9467bd", "#8c564b", "#e377c2", "#bcbd22", "#17becf", "#393b79", "#637939",
+                            "#8c6d31", "#843c39", "#7b4173", "#3182bd")
+
+
+def method_colour(name: str) -> str:
+    """The colour (hex) of method `name`: `METHOD_COLOURS`, else `PALETTE[crc32(name) % len(PALETTE)]`."""
+    import zlib
+
+    name = str(name)
+    if name in METHOD_COLOURS:
+        return METHOD_COLOURS[name]
+    return PALETTE[zlib.crc32(name.encode("utf-8")) % len(PALETTE)]

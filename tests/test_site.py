@@ -65,7 +65,10 @@ def test_committed_results_build_every_page(committed_site):
         if isinstance(run.table.get("protocols"), list):  # a run of the protocol set: every protocol's columns
             for name in run.protocols:
                 assert f"<th>{name}: FC, colliding left out</th>" in page
-            assert 'id="protocol-values"' in page and "definition not given in the paper" in page
+            assert 'id="protocol-values"' in page
+            # the paper's Table I (and its footnote) only beside the paper's tasks with the paper's hand
+            assert ("definition not given in the paper" in page) == run.beside_paper, run.slug
+            assert ("(paper)" in page) == run.beside_paper and ("Table I" in page) == run.beside_paper, run.slug
         else:  # a table from before the protocol set: one protocol, the others said to be missing
             assert "not recorded in this run" in page
         for obj in run.table["objects"]:

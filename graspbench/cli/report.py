@@ -45,10 +45,13 @@ def _report(args: argparse.Namespace) -> int:
     r = build_site(args.results, args.out)
     for b in r.broken:
         print(f"broken: results/{b.folder}: {b.reason}", file=sys.stderr)
+    for b in r.incomplete:
+        print(f"incomplete: results/{b.folder}: {b.reason}", file=sys.stderr)
     for run in r.runs:
         for prob in run.problems:
             print(f"note: {run.task}/{run.method}: {prob}", file=sys.stderr)
-    print(f"{len(r.runs)} runs, {len(r.broken)} broken folders -> {r.path}")
+    print(f"{len(r.runs)} runs, {len(r.broken)} broken folders, {len(r.incomplete)} incomplete; pictures: "
+          f"{len(r.drawn)} drawn, {len(r.reused)} unchanged -> {r.path}")
     if args.check:
         from graspbench.site_check import check_site
 
