@@ -66,6 +66,10 @@ def _draw_grasp(ax, camera, T, axis, *, length: float, colour: str, dashed: bool
             markeredgecolor="black" if not dashed else "orange", alpha=alpha)
 
 
+# Points (at 100 dpi): the captions stay readable where the site shows the grid at 1,400 px.
+CAPTION_FONTSIZE = 11
+
+
 def draw_examples(records: list[dict], out: Path, *, camera, depth_of: Callable[[dict], np.ndarray],
                   hand_axis=(0.0, 0.0, 1.0), per_object: int = 1, max_panels: int = 19,
                   scene_image_of: Callable[[dict], np.ndarray] | None = None,
@@ -95,7 +99,7 @@ def draw_examples(records: list[dict], out: Path, *, camera, depth_of: Callable[
     for i, r in enumerate(picks):
         row, col = divmod(i, ncols)
         ax = axes[row * per, col]
-        ax.set_title(_panel_title(r), fontsize=8)
+        ax.set_title(_panel_title(r), fontsize=CAPTION_FONTSIZE)
         try:
             depth = np.asarray(depth_of(r), dtype=np.float64)
         except Exception as exc:  # a picture is never worth losing the report
@@ -125,11 +129,11 @@ def draw_examples(records: list[dict], out: Path, *, camera, depth_of: Callable[
                 sax.text(0.5, 0.5, "no scene picture", ha="center", va="center", transform=sax.transAxes)
     if not picks:
         axes[0, 0].text(0.5, 0.5, "no records", ha="center", va="center", transform=axes[0, 0].transAxes)
-    fig.text(0.5, 0.005, "dashed violet, hollow dot: the method's grasp (before AVPP)\nblue arrow, orange dot: the "
-             f"executed grasp after AVPP (arrow: approach, {100 * axis_length:.0f} cm)", ha="center", va="bottom",
-             fontsize=7)
-    fig.tight_layout(rect=(0, 0.035 if grid_rows * per > 1 else 0.07, 1, 1))
-    return save_figure(fig, out)
+    fig.tight_layout()
+    fig.text(0.5, 0.0, "dashed violet, hollow dot: the method's grasp (before AVPP)\nblue arrow, orange dot: the "
+             f"executed grasp after AVPP (arrow: approach, {100 * axis_length:.0f} cm)", ha="center", va="top",
+             fontsize=CAPTION_FONTSIZE)
+    return save_figure(fig, out, bbox_inches="tight", pad_inches=0.1)  # the legend below the grid stays whole
 
 
 def render_grasp_on_object(hand_name: str, object_name: str, T_obj_gcp, q=None, *, size: int = 320,

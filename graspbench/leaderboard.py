@@ -202,7 +202,8 @@ def markdown(rows: list[dict[str, Any]]) -> str:
             a, b = v["avg force closure"], v["avg force closure (colliding left out)"]
             fcs.append(f"{_pct(a)}{paper_mark(r)} / {'not recorded' if b is None else _pct(b) + paper_mark(r)}")
             qs.append(_num(v["quality"], ".3f" if p == "simox" else ".4f"))
-        lines.append("| " + " | ".join([r["task"], r["hand"], r["method"]] + fcs + qs) + " |")
+        method = r["method"] + ("" if r.get("as written", True) else " ‡")
+        lines.append("| " + " | ".join([r["task"], r["hand"], method] + fcs + qs) + " |")
     return "\n".join(lines) + "\n"
 
 

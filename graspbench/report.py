@@ -408,21 +408,26 @@ def markdown(table: dict, *, title: str, meta: dict) -> str:
     provenance."""
     cols = {c.key: c for c in COLUMNS}
     paper = table.get("paper", {})
-    # The paper's numbers are the ARMAR-III hand's: beside another hand's results they would mislead.
+    # The paper's numbers are the ARMAR-III hand's on the paper's tasks: beside another hand's or task's
+    # results they would mislead (and such a table is not headed "Table I").
     paper_hand = meta.get("hand", PAPER_HAND) == PAPER_HAND
-    if not paper_hand:
+    paper_task = str(meta.get("task", PAPER_TASKS[0])) in PAPER_TASKS
+    beside_paper = paper_hand and paper_task
+    if not beside_paper:
         paper = {}
+        if title.startswith("Table I"):
+            title = "Results" + title[len("Table I"):]
     p_obj, p_mean = paper.get("objects", {}), paper.get("mean", {})
     n_pert = meta.get("perturbations", "N")
     names = table_protocols(table, meta)
     head = names[0]
     head_simox = _is_simox(head, meta)
     show_eps = "classical" not in names
-    fc_mark = " †" if head_simox else ""
+    fc_mark = " †" if head_simox and beside_paper else ""
     header = (["Object", cols["valid"].header, "Average Force Closure, colliding copies = failures" + fc_mark,
                "…, colliding copies left out" + fc_mark, cols["quality"].header, cols["avpp"].header, "Nominal FC"]
               + (["Classical ε"] if show_eps else []) + ["AVPP distance", "Failures"])
-    with_paper = {"valid", "avpp"} | ({"force_closure", "quality"} if head_simox else set())
+    with_paper = ({"valid", "avpp"} | ({"force_closure", "quality"} if head_simox else set())) if beside_paper else set()
 
     def main_row(row: dict, p: dict, bold: bool) -> list[str]:
         name = f"**{row['object']}**" if bold else row["object"]
@@ -471,7 +476,7 @@ def markdown(table: dict, *, title: str, meta: dict) -> str:
         "",
         f"Quality protocols, scored on the same executed grasps and the same displaced copies (one closing per "
         f"pose): {', '.join(protocol_label(n, meta) for n in names)}. The first, `{head}`, is the headline: the "
-        "Table I columns below and the leaderboard's order are its; every protocol's values are listed under "
+        "per-object columns below and the leaderboard's order are its; every protocol's values are listed under "
         "“Quality protocols” at the end.",
         "",
         "Columns as in Table I of Schmidt et al. (ICRA 2018). **Grasp is valid**: the open hand, after AVPP, "
@@ -487,30 +492,31 @@ def markdown(table: dict, *, title: str, meta: dict) -> str:
         + "**AVPP distance** (mean distance AVPP moved the hand, where it did) and **Failures** (samples where "
         "the method raised or returned no usable pose; scored as invalid).",
         "",
-        "Each `ours (paper)` cell puts the paper's value beside ours. The paper's values are on the paper's "
-        "objects; ours are on graspbench's stand-in objects of the same names (YCB meshes or procedural "
-        "stand-ins, see docs/objects.md), so the two sit side by side for orientation, not as an exact match. "
-        "The paper's force closure and quality are Simox's, so they stand only beside the simox protocol. The "
-        "mean row's paper value is the mean of the paper's rows for the objects in this table.",
+        ("Each `ours (paper)` cell puts the paper's value beside ours. The paper's values are on the paper's "
+         "objects; ours are on graspbench's stand-in objects of the same names (YCB meshes or procedural "
+         "stand-ins, see docs/objects.md), so the two sit side by side for orientation, not as an exact match. "
+         "The paper's force closure and quality are Simox's, so they stand only beside the simox protocol. The "
+         "mean row's paper value is the mean of the paper's rows for the objects in this table." if beside_paper
+         else "The paper's values are not shown: they are the ARMAR-III hand's on the paper's tasks."),
         "",
         "## Protocols side by side (means over objects, 95% CI)",
         "",
         _md_table(side_header, side_rows),
         "",
-        FC_FOOTNOTE,
-        "",
-        *(_agreement_md(table) if paper_hand else [f"The paper's values (ARMAR-III) are not shown: this run's hand is "
-                                                    f"`{meta.get('hand')}`.", ""]),
-        f"## Table I — protocol `{head}`",
+        *([FC_FOOTNOTE, ""] if beside_paper else []),
+        *(_agreement_md(table) if beside_paper else [
+            f"The paper's values (ARMAR-III on {', '.join(PAPER_TASKS)}) are not shown: this run's "
+            + (f"hand is `{meta.get('hand')}`." if not paper_hand else f"task is `{meta.get('task')}`."), ""]),
+        f"## Table I — protocol `{head}`" if beside_paper else f"## Per-object results — protocol `{head}`",
         "",
         _md_table(header, rows),
         "",
     ]
-    if head_simox:
+    if head_simox and beside_paper:
         parts += [FC_FOOTNOTE, ""]
     for n in names[1:]:
         simox = _is_simox(n, meta)
-        mark = " †" if simox else ""
+        mark = " †" if simox and beside_paper else ""
         ph = ["Object"] + [h + (mark if k.startswith("force_closure") else "") for k, h, _kind, _s in PROTOCOL_METRICS]
         prow = []
         for r, pr in [(r, p_obj.get(r["object"], {})) for r in table["objects"]] + [(m, p_mean)]:
@@ -521,13 +527,13 @@ def markdown(table: dict, *, title: str, meta: dict) -> str:
                 kind = "epsilon" if kind == "score" and not simox else kind
                 c = _fmt_ci(kind, v, ci) if v is not None else "not recorded"
                 pk = "force_closure" if key.startswith("force_closure") else key
-                if simox and pk in ("force_closure", "quality"):
+                if simox and beside_paper and pk in ("force_closure", "quality"):
                     c += f" ({_fmt(kind, pr[pk])})" if pk in pr else " (–)"
                 cells.append(f"**{c}**" if bold else c)
             prow.append(cells)
         parts += [f"## Protocol `{n}` — per object (95% CI)", "", protocol_label(n, meta) + ".", "",
                   _md_table(ph, prow), ""]
-        if simox:
+        if simox and beside_paper:
             parts += [FC_FOOTNOTE, ""]
     parts += [
         f"## 95% confidence intervals (protocol `{head}`)",
@@ -553,6 +559,7 @@ def markdown(table: dict, *, title: str, meta: dict) -> str:
         v = meta[k]
         if k == "seconds" and isinstance(v, (int, float)):
             v = f"{v:.1f}"
+        v = "—" if v is None else v  # never Python's None
         parts.append(f"- {k}: `{v}`" if k in ("command", "commit", "task_hash") else f"- {k}: {v}")
     return "\n".join(parts) + "\n"
 

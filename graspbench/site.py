@@ -95,7 +95,8 @@ tfoot td { font-weight: 600; border-top: 2px solid #9aa7b1; }
 table.sortable th { cursor: pointer; user-select: none; }
 table.sortable th::after { content: " \\2195"; color: #9aa7b1; font-size: 0.8em; }
 table.sortable th.group { cursor: default; text-align: center; } table.sortable th.group::after { content: ""; }
-td.l.wrap { white-space: normal; } table.stack span.ci { display: block; }
+td.l.wrap, td.task { white-space: normal; } span.nw { white-space: nowrap; }
+table.stack span.ci, table.stack span.paper { display: block; }
 span.badge.alt { background: #7b4173; }
 td.nr { white-space: normal; color: #66727c; font-size: 0.9em; min-width: 5em; }
 table.sortable th[aria-sort="ascending"]::after { content: " \\2191"; color: #1d2125; }
@@ -365,6 +366,11 @@ def _page(title: str, body: str, depth: int) -> str:
 
 
 # ---------------------------------------------------------------------- pages
+def _task_cell(task: str) -> str:
+    """A task name that may break after its "@" (a task run with another hand: table1-quick@leap_hand_right)."""
+    return "@<wbr>".join(f'<span class="nw">{_e(part)}</span>' for part in task.split("@"))
+
+
 def _method_cell(r: Run) -> str:
     """The method's name, linked to its page, and the mark of a run that is not its task as written."""
     mark = ("" if r.scope["as_written"] else
@@ -379,7 +385,7 @@ def _leaderboard(runs: list[Run]) -> str:
     from graspbench.leaderboard import NOT_AS_WRITTEN, PAPER_NAME
 
     head = ["task", "hand", "method", "objects", "samples / object", "copies", "valid", "avg force closure [95% CI]",
-            "FC, colliding copies left out", "quality", "AVPP necessary", "failures", "protocols"]
+            "FC, colliding copies left out", "quality", "AVPP necessary", "failures", "protocol"]
     lines = ['<div class="wide"><table class="sortable stack" id="leaderboard"><thead><tr>'
              + "".join(f"<th>{_e(h)}</th>" for h in head) + "</tr></thead><tbody>"]
 
@@ -388,14 +394,15 @@ def _leaderboard(runs: list[Run]) -> str:
         m, meta = r.table["mean"], r.meta
         den = r.value(m, r.protocols[0], "force_closure_valid")[0]
         entries.append(((r.task, -(_num(m.get("force_closure")) or -1.0), r.method),
-            "<tr>" + f'<td class="l">{_e(r.task)}</td><td class="l">{_e(r.hand)}</td>' + _method_cell(r)
+            "<tr>" + f'<td class="l task">{_task_cell(r.task)}</td><td class="l">{_e(r.hand)}</td>' + _method_cell(r)
             + _td(r.scope["n_objects"], "count")
             + _td(meta.get("samples_per_object"), "count") + _td(meta.get("perturbations"), "count")
             + _td(m.get("valid"), "rate") + _td(m.get("force_closure"), "rate", _ci("rate", m.get("force_closure_ci")))
             + (_td(den, "rate") if den is not None else '<td data-v="">not recorded</td>')
             + _td(m.get("quality"), _score_kind(r.protocols[0], r)) + _td(m.get("avpp"), "rate")
             + _td(m.get("failures"), "count")
-            + f'<td class="l wrap">{_e(" · ".join(r.protocols))}</td></tr>'))
+            + f'<td class="l" title="scored: {_e(", ".join(r.protocols))}">{_e(r.protocols[0])}'
+            + (f' <span class="ci">+{len(r.protocols) - 1} more</span>' if len(r.protocols) > 1 else "") + "</td></tr>"))
     for task in sorted({r.task for r in runs} & set(PAPER_TASKS)):
         entries.append(((task, -PAPER_MEAN["force_closure"], PAPER_NAME),
             f'<tr class="paper"><td class="l">{_e(task)}</td><td class="l">{_e(PAPER_HAND)}</td>'
@@ -406,8 +413,9 @@ def _leaderboard(runs: list[Run]) -> str:
             + _td(PAPER_MEAN["avpp"], "rate") + f'<td data-v="">{MISSING}</td><td class="l">Simox</td></tr>'))
     lines += [h for _, h in sorted(entries, key=lambda e: e[0])]
     lines.append("</tbody></table></div>")
-    notes = ["Each run’s headline protocol (the first of column “protocols”); “copies”: the displaced copies per "
-             "grasp. Nominal FC, classical ε, commit and date: on each run’s page.", FC_FOOTNOTE]
+    notes = ["Each run’s headline protocol (column “protocol”; every protocol it scored: the protocol comparison "
+             "below); “copies”: the displaced copies per grasp. Nominal FC, classical ε, commit and date: on each "
+             "run’s page.", FC_FOOTNOTE]
     if any(not r.scope["as_written"] for r in runs):
         notes.append(NOT_AS_WRITTEN)
     lines.append('<p class="note">' + " ".join(_e(n) for n in notes) + "</p>")
@@ -450,7 +458,7 @@ def _protocols(runs: list[Run]) -> str:
                 v, _ci = r.value(m, p, k) if p in r.protocols else (None, None)
                 cells.append(_td(v, _score_kind(p, r) if k == "quality" else "rate") if v is not None
                              else _NOT_RECORDED)
-        out.append(f'<tr><td class="l">{_e(r.task)}</td><td class="l">{_e(r.hand)}</td>' + _method_cell(r)
+        out.append(f'<tr><td class="l task">{_task_cell(r.task)}</td><td class="l">{_e(r.hand)}</td>' + _method_cell(r)
                    + f'<td class="l">{_e(r.protocols[0])}</td>' + "".join(cells) + "</tr>")
     out.append("</tbody></table></div>")
     return "\n".join(out)
@@ -580,7 +588,7 @@ def _run_page(run: Run, images: dict[str, str]) -> str:
         body.append(f'<p class="broken">{_e(prob)}</p>')
     body.append(f'<h2 id="table">Table I: per-object results beside the paper (protocol {_e(names[0])})</h2>'
                 if with_paper else f'<h2 id="table">Per-object results (protocol {_e(names[0])})</h2>')
-    body.append('<div class="wide"><table class="sortable" id="objects"><thead><tr>' + "".join(f"<th>{_e(h)}</th>" for h in head)
+    body.append('<div class="wide"><table class="sortable stack" id="objects"><thead><tr>' + "".join(f"<th>{_e(h)}</th>" for h in head)
                 + "</tr></thead><tbody>")
 
     def row(r: dict, p: dict, cls: str = "") -> str:

@@ -4,7 +4,8 @@ Drives the system's Chromium (Debian's `chromium` package, `/usr/bin/chromium`) 
 DevTools client (`playwright` from PyPI, in the `test` extra; with `executable_path` it downloads no
 browser of its own). Per page: console errors, uncaught script errors, requests that failed (a missing
 image, script or stylesheet), images that did not decode (`naturalWidth == 0`), and links to local
-files or anchors that do not exist. Screenshots are saved where asked.
+files or anchors that do not exist, and tables wider than the window (a horizontal scrollbar: `overflowing`,
+a table's id and its width beyond the space it has, in CSS px). Screenshots are saved where asked.
 """
 
 from __future__ import annotations
@@ -46,6 +47,7 @@ class PageReport:
     failed_requests: list[str] = field(default_factory=list)
     broken_images: list[str] = field(default_factory=list)
     broken_links: list[str] = field(default_factory=list)
+    overflowing: list[str] = field(default_factory=list)
     images: int = 0
     links: int = 0
     screenshot: Path | None = None
@@ -54,7 +56,8 @@ class PageReport:
     def problems(self) -> list[str]:
         return ([f"console error: {m}" for m in self.console_errors] + [f"script error: {m}" for m in self.page_errors]
                 + [f"failed request: {m}" for m in self.failed_requests]
-                + [f"broken image: {m}" for m in self.broken_images] + [f"broken link: {m}" for m in self.broken_links])
+                + [f"broken image: {m}" for m in self.broken_images] + [f"broken link: {m}" for m in self.broken_links]
+                + [f"wider than the window: {m}" for m in self.overflowing])
 
     @property
     def ok(self) -> bool:
@@ -65,6 +68,12 @@ _PAGE_FACTS = """() => ({
   images: Array.from(document.images).map(i => ({src: i.getAttribute('src'), ok: i.complete && i.naturalWidth > 0})),
   links: Array.from(document.querySelectorAll('a[href]')).map(a => a.href),
   ids: Array.from(document.querySelectorAll('[id]')).map(e => e.id),
+  page_overflow: document.documentElement.scrollWidth - document.documentElement.clientWidth,
+  overflowing: Array.from(document.querySelectorAll('table')).map(t => {
+    const box = t.parentElement.classList.contains('wide') ? t.parentElement : t;
+    return {id: t.id || '(a table without id)', over: Math.max(t.scrollWidth - box.clientWidth,
+                                                               t.getBoundingClientRect().right - document.documentElement.clientWidth)};
+  }).filter(o => o.over > 1),
 })"""
 
 
@@ -85,12 +94,14 @@ def _link_problem(href: str, page: Path, ids_of) -> str | None:
 
 
 def check_pages(pages: list[Path], *, screenshot_dir: Path | None = None, full_page: bool = False,
-                viewport: tuple[int, int] = (1600, 900), timeout_s: float = 30.0,
-                actions=None, image_type: str = "png") -> list[PageReport]:
+                viewport: tuple[int, int] = (1400, 900), timeout_s: float = 30.0,
+                actions=None, image_type: str = "png", check_width: bool = True) -> list[PageReport]:
     """Open each page (a path to an .html file) in headless Chromium and report its problems.
 
     `screenshot_dir`: save `<stem>.png` (or `.jpg` with `image_type="jpeg"`, quality 70) per page there. `actions`: optional `callable(page, path)` run
-    after load and before the checks (e.g. clicking a header), so its effects are checked too."""
+    after load and before the checks (e.g. clicking a header), so its effects are checked too.
+    `viewport`: the window (CSS px; 1,400 wide by default, the width the layout must fit); `check_width`:
+    report tables (and the page) wider than it as problems."""
     from playwright.sync_api import sync_playwright
 
     exe = find_chromium()
@@ -121,6 +132,10 @@ def check_pages(pages: list[Path], *, screenshot_dir: Path | None = None, full_p
                 id_cache[path] = set(facts["ids"])
                 rep.images, rep.links = len(facts["images"]), len(facts["links"])
                 rep.broken_images = [i["src"] for i in facts["images"] if not i["ok"]]
+                if check_width:
+                    rep.overflowing = [f"table {o['id']} by {o['over']:.0f} px" for o in facts["overflowing"]]
+                    if facts["page_overflow"] > 1 and not rep.overflowing:
+                        rep.overflowing = [f"the page by {facts['page_overflow']:.0f} px"]
 
                 def ids_of(target: Path, ctx=ctx) -> set[str]:
                     target = target.resolve()

@@ -4,9 +4,10 @@ Every picture of `graspbench.site` is drawn from a small JSON-able `inputs` dict
 its title, the bytes' digest of a source image) by a `draw_*` function here. Its key is the SHA-256 of
 those inputs, the picture kind and `picture_code_version()` (the source of the modules that draw:
 this one, `graspbench.viz`, `graspbench.robustness_curve.plot_curves`, and the matplotlib / Pillow
-versions). `PictureCache` keeps `pictures.json` in the site folder — {site-relative path: key} — and
-draws a picture only when the file is missing or its key differs; rebuilding unchanged results draws
-nothing. Keys cover content only: no wall-clock figure, no absolute path.
+versions). `PictureCache` keeps `pictures.json` in the site folder — {site-relative path: {"key", "sha256"
+of the file drawn}} — and draws a picture only when its key differs or the file is not the one drawn
+(missing, or overwritten by something else); rebuilding unchanged results draws nothing. Keys cover
+content only: no wall-clock figure, no absolute path.
 """
 
 from __future__ import annotations
@@ -55,19 +56,20 @@ def picture_key(kind: str, inputs: dict[str, Any]) -> str:
 
 
 class PictureCache:
-    """The site's pictures by key: `picture()` draws into `site/<rel>` only when `pictures.json` does not
-    hold that key for that file (or the file is gone). `drawn` and `reused` list the site-relative paths
-    of this build; `save()` writes the manifest of this build's pictures (sorted: the same bytes for the
-    same pictures)."""
+    """The site's pictures by key: `picture()` draws into `site/<rel>` unless `pictures.json` holds that
+    key for that file and the file's SHA-256 is the one recorded when it was drawn. `drawn` and `reused`
+    list the site-relative paths of this build; `save()` writes the manifest of this build's pictures
+    (sorted: the same bytes for the same pictures)."""
 
     def __init__(self, site: Path):
         self.site = Path(site)
         try:
             old = json.loads((self.site / MANIFEST).read_text())
-            self.old: dict[str, str] = {str(k): str(v) for k, v in old.items()} if isinstance(old, dict) else {}
+            self.old: dict[str, dict[str, str]] = ({str(k): v for k, v in old.items() if isinstance(v, dict)}
+                                                   if isinstance(old, dict) else {})
         except (OSError, ValueError):
             self.old = {}  # no manifest, or a corrupt one: every picture is drawn again
-        self.keys: dict[str, str] = {}
+        self.keys: dict[str, dict[str, str]] = {}
         self.drawn: list[str] = []
         self.reused: list[str] = []
 
@@ -75,13 +77,14 @@ class PictureCache:
         """The picture `site/<rel>` of `inputs`: reused when its recorded key matches, else `draw(inputs, path)`."""
         path = self.site / rel
         key = picture_key(kind, inputs)
-        if self.old.get(rel) == key and path.is_file():
+        old = self.old.get(rel, {})
+        if old.get("key") == key and path.is_file() and _digest(path) == old.get("sha256"):
             self.reused.append(rel)
         else:
             path.parent.mkdir(parents=True, exist_ok=True)
             draw(inputs, path)
             self.drawn.append(rel)
-        self.keys[rel] = key
+        self.keys[rel] = {"key": key, "sha256": _digest(path)}
         return path
 
     def save(self) -> Path:
@@ -92,6 +95,10 @@ class PictureCache:
         if not (path.is_file() and path.read_text() == text):
             atomic_write_text(path, text)
         return path
+
+
+def _digest(path: Path) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
 # ---------------------------------------------------------------------- per-object bar charts

@@ -329,5 +329,49 @@ def test_another_hands_table_does_not_show_the_papers_values():
     md = markdown(t, title="gripper", meta=meta)
     assert "(96%)" not in md and "paper (Schmidt et al. 2018, Simox)" not in md  # bleach's paper valid: 96%
     assert "this run's hand is `parallel_gripper`" in md
-    armar = markdown(t, title="armar", meta=meta | {"hand": "armar3_right", "task": "t"})
+    armar = markdown(t, title="armar", meta=meta | {"hand": "armar3_right", "task": "table1-quick"})
     assert "(96%)" in armar
+
+
+def test_leaderboard_counts_objects_and_marks_a_run_not_as_written(tmp_path):
+    """The objects column: `n_objects` of table1.json where recorded, else the per-object rows with samples
+    (an older table); a run with `as_written: false` is marked ‡ (Markdown) / False (CSV); the site shows both."""
+    from graspbench.site import build_site
+
+    _write_result(tmp_path, "table1-quick", "dcnn", 0.6)  # older table1.json: no objects / as_written
+    _write_result(tmp_path, "table1-quick~1a2b3c", "oracle", 0.8, objects=["apple"], n_objects=1, as_written=False,
+                  hand="armar3_right")
+    md, csv_path = leaderboard.rebuild(tmp_path)
+    rows = {r["method"]: r for r in csv.DictReader(csv_path.open())}
+    assert rows["dcnn"]["objects"] == "1" and rows["dcnn"]["as written"] == "True"
+    assert rows["oracle"]["objects"] == "1" and rows["oracle"]["as written"] == "False"
+    assert rows["paper (Schmidt et al. 2018)"]["objects"] == "19"
+    text = md.read_text()
+    assert "| table1-quick~1a2b3c | armar3_right | oracle ‡ | 1 |" in text
+    assert "| table1-quick | armar3_right | dcnn | 1 |" in text and leaderboard.NOT_AS_WRITTEN in text
+    index = build_site(tmp_path, tmp_path / "site").path.read_text()
+    assert index.count("‡ subset") == 2  # the leaderboard and the protocol comparison, the oracle's row only
+    assert "<th>objects</th>" in index
+
+
+def test_run_scope_reads_older_tables_and_names_bad_fields():
+    t = aggregate([rec("apple", 0), rec("cup", 0)], n_boot=5)
+    t["objects"].append({"object": "empty", "samples": 0})
+    assert leaderboard.run_scope({"meta": {}, "table": t}) == {"objects": ["apple", "cup"], "n_objects": 2,
+                                                               "as_written": True}
+    with pytest.raises(ValueError, match="n_objects"):
+        leaderboard.run_scope({"meta": {"n_objects": "19"}, "table": t})
+    with pytest.raises(ValueError, match="as_written"):
+        leaderboard.run_scope({"meta": {"as_written": "yes"}, "table": t})
+
+
+def test_another_task_or_hand_is_not_headed_table_i(tmp_path):
+    """Only table1 / table1-quick with ARMAR-III are set beside the paper: another task's Markdown has no
+    "Table I" heading and no "(paper)" values."""
+    t = aggregate([rec("apple", i) for i in range(3)], n_boot=5)
+    md = markdown(t, title="Table I — task `mine`, method `dcnn`", meta={"task": "mine", "method": "dcnn",
+                                                                        "hand": "armar3_right"})
+    assert not [h for h in md.splitlines() if h.startswith("#") and "Table I" in h], md
+    assert "(–)" not in md and "(100%)" not in md and "(paper)" not in md
+    paper = markdown(t, title="Table I — task `table1-quick`", meta={"task": "table1-quick", "hand": "armar3_right"})
+    assert "## Table I — protocol `simox`" in paper and "(100%)" in paper

@@ -54,6 +54,8 @@ def test_committed_results_build_every_page(committed_site):
     assert pairs >= {(t, m) for t in ("table1", "table1-quick") for m in ("dcnn", "oracle", "centroid", "random")}
     index = site.path.read_text()
     assert index.count('class="paper"') == 2 and "paper (Schmidt et al. 2018)" in index
+    assert "<th>objects</th>" in index and '<th rowspan="2" data-col="1">hand</th>' in index
+    assert '<th rowspan="2" data-col="3">headline protocol</th>' in index and "None" not in index
     assert 'src="sort.js"' in index and "https://" not in index and "http://" not in index
     for run in site.runs:
         assert run.problems == [], (run.task, run.method, run.problems)
@@ -316,3 +318,145 @@ def test_a_run_of_the_protocol_set_shows_every_protocol_side_by_side(tmp_path):
     protocols = index[index.index('<table class="sortable" id="protocols"'):index.index('id="curves"')]
     assert "not recorded in this run" not in protocols
     assert f'data-v="{soft["quality"]!r}"' in protocols
+
+
+# ---------------------------------------------------------------------- incremental rebuilds
+def _two_runs(root: Path) -> None:
+    for m in ("random", "centroid"):
+        d = root / "table1-quick" / m
+        d.mkdir(parents=True)
+        for f in ("table1.json", "samples.csv", "examples.png"):
+            shutil.copy(RESULTS / "table1-quick" / m / f, d / f)
+
+
+def test_a_rebuild_draws_only_the_pictures_whose_inputs_changed(tmp_path, monkeypatch):
+    """A second build of unchanged results draws nothing and writes no file (mtimes kept); changing one
+    run's table1.json redraws that run's bar charts only and rewrites only its files and the index;
+    a picture overwritten behind the site's back is drawn again; keys do not depend on the location."""
+    import graspbench.site as site_mod
+
+    calls = []
+    real = site_mod.draw_bars
+    monkeypatch.setattr(site_mod, "draw_bars", lambda inputs, out: (calls.append(out), real(inputs, out))[1])
+    root, out = tmp_path / "results", tmp_path / "site"
+    _two_runs(root)
+    first = build_site(root, out)
+    slugs = {r.method: r.slug for r in first.runs}
+    assert len(calls) == 2 and sorted(first.drawn) == sorted(
+        f"runs/{s}/{f}" for s in slugs.values() for f in ("bars.png", "examples.jpg"))
+    mtimes = {p: p.stat().st_mtime_ns for p in out.rglob("*") if p.is_file()}
+
+    calls.clear()
+    second = build_site(root, out)
+    assert calls == [] and second.drawn == [] and second.written == [] and len(second.reused) == 4
+    assert {p: p.stat().st_mtime_ns for p in out.rglob("*") if p.is_file()} == mtimes
+
+    p = root / "table1-quick" / "random" / "table1.json"
+    doc = json.loads(p.read_text())
+    doc["table"]["objects"][0]["valid"] = 0.25
+    p.write_text(json.dumps(doc))
+    third = build_site(root, out)
+    assert calls == [out / "runs" / slugs["random"] / "bars.png"]
+    assert third.drawn == [f"runs/{slugs['random']}/bars.png"]
+    allowed = {out / "runs" / slugs["random"] / "table1.json", out / "runs" / slugs["random"] / "bars.png",
+               out / f"runs/{slugs['random']}.html", out / "index.html", out / "pictures.json"}
+    assert set(third.written) <= allowed and out / "runs" / slugs["random"] / "bars.png" in third.written
+    assert all(p.stat().st_mtime_ns == mtimes[p] for p in mtimes if p not in allowed)
+
+    (out / "runs" / slugs["centroid"] / "bars.png").write_bytes(b"not the picture")
+    assert build_site(root, out).drawn == [f"runs/{slugs['centroid']}/bars.png"]
+
+    shutil.copytree(root, tmp_path / "elsewhere")  # the same results at another path: the same keys
+    build_site(tmp_path / "elsewhere", tmp_path / "site2")
+    assert (tmp_path / "site2" / "pictures.json").read_text() == (out / "pictures.json").read_text()
+
+    shutil.rmtree(root / "table1-quick" / "centroid")  # a run that is gone leaves nothing behind
+    build_site(root, out)
+    assert not (out / "runs" / slugs["centroid"]).exists() and not (out / f"runs/{slugs['centroid']}.html").exists()
+
+
+def test_the_plotting_codes_version_is_part_of_the_key(tmp_path, monkeypatch):
+    import graspbench.site_plots as plots
+
+    root, out = tmp_path / "results", tmp_path / "site"
+    _two_runs(root)
+    build_site(root, out)
+    monkeypatch.setattr(plots, "picture_code_version", lambda: "another version")
+    assert len(build_site(root, out).drawn) == 4
+
+
+# ---------------------------------------------------------------------- layout
+def test_an_interrupted_run_is_listed_as_incomplete_not_broken(small_results, tmp_path):
+    run = small_results / "mytask" / "interrupted"
+    run.mkdir()
+    (run / ".lock").write_text("123\n")
+    site = build_site(small_results, tmp_path / "site")
+    assert [b.folder for b in site.incomplete] == ["mytask/interrupted"]
+    assert "mytask/interrupted" not in {b.folder for b in site.broken}
+    assert "incomplete" in site.incomplete[0].reason
+    index = site.path.read_text()
+    assert 'id="incomplete"' in index and '<tr class="incomplete"><td class="l"><code>results/mytask/interrupted' in index
+
+
+def test_python_none_is_never_printed(small_results, tmp_path):
+    p = small_results / "table1-quick" / "random" / "table1.json"
+    doc = json.loads(p.read_text())
+    doc["meta"].update(date=None, commit=None, seed=None, samples_per_object=None, predict_batch_error=None)
+    p.write_text(json.dumps(doc))
+    site = build_site(small_results, tmp_path / "site")
+    for page in [site.path, site.path.parent / site.runs[0].page]:
+        text = page.read_text()
+        assert "None" not in text, page
+    assert "<dt>date</dt><dd>—</dd>" in (site.path.parent / site.runs[0].page).read_text()
+
+
+def test_method_colours_are_stable_and_legends_sit_outside_the_data(monkeypatch, tmp_path):
+    """A method's colour does not depend on which other methods are plotted (nor on PYTHONHASHSEED: a
+    CRC-32, pinned here), and no legend overlaps an axes' data area."""
+    import graspbench.viz as viz
+    from graspbench.robustness_curve import plot_curves
+    from graspbench.site_plots import bars_inputs, draw_bars
+
+    assert viz.method_colour("dcnn") == "#1f77b4" and viz.method_colour("oracle") == "#2ca02c"
+    assert viz.method_colour("mygrasp") == viz.PALETTE[0xAC069706 % len(viz.PALETTE)] == viz.method_colour("mygrasp")
+    figs = []
+    real_save = viz.save_figure
+
+    def keep(fig, path, **kw):
+        fig.canvas.draw()
+        figs.append(fig)
+        return real_save(fig, path, **kw)
+
+    monkeypatch.setattr(viz, "save_figure", keep)
+    curve = json.loads((RESULTS / "table1-quick" / "dcnn" / "robustness_curve.json").read_text())
+    others = [dict(curve, method=m) for m in ("zeta", "alpha")]
+    plot_curves([curve] + others[:1], tmp_path / "a.png")
+    plot_curves(others[::-1] + [curve], tmp_path / "b.png")
+    doc = json.loads((RESULTS / "table1-quick" / "dcnn" / "table1.json").read_text())
+    draw_bars(bars_inputs(doc["table"], title="t", with_paper=True), tmp_path / "bars.png")
+
+    def colours(fig):
+        return {ln.get_label(): ln.get_color() for ln in fig.axes[0].get_lines() if not ln.get_label().startswith("_")}
+
+    a, b, bars = figs
+    assert colours(a)["dcnn"] == colours(b)["dcnn"] == viz.method_colour("dcnn")
+    assert colours(a)["zeta"] == colours(b)["zeta"] == viz.method_colour("zeta")
+    for fig in figs:
+        legends = [lg for ax in fig.axes for lg in [ax.get_legend()] if lg] + list(fig.legends)
+        assert legends
+        for lg in legends:
+            box = lg.get_window_extent()
+            for ax in fig.axes:
+                assert not box.overlaps(ax.get_window_extent()), "a legend covers an axes"
+
+
+def test_browser_check_catches_a_table_wider_than_the_window(tmp_path):
+    _browser_or_skip()
+    from graspbench.site_check import check_pages
+
+    cells = "".join(f"<td>column {i} with a long value</td>" for i in range(40))
+    (tmp_path / "wide.html").write_text('<!DOCTYPE html><html><head><link rel="icon" href="data:,"></head><body>'
+                                        f'<div class="wide" style="overflow-x:auto"><table id="t"><tr>{cells}</tr>'
+                                        "</table></div></body></html>")
+    (rep,) = check_pages([tmp_path / "wide.html"])
+    assert rep.overflowing and rep.overflowing[0].startswith("table t by") and not rep.ok
