@@ -599,7 +599,7 @@ def _run_page(run: Run, images: dict[str, str]) -> str:
             v, ci = (r.get(k), r.get(f"{k}_ci")) if k != "force_closure_valid" else run.value(r, names[0], k)
             shown = pk in ("valid", "avpp") or simox_head
             mark = _DAGGER if pk == "force_closure" else ""
-            extra = _ci(kind, ci) + (f' <span class="paper">({_fmt(kind, p[pk])}{mark})</span>'
+            extra = _ci(kind, ci) + (f' <span class="paper">paper {_fmt(kind, p[pk])}{mark}</span>'
                                      if shown and pk in p else "")
             cells.append(_td(v, kind, extra) if v is not None or k != "force_closure_valid"
                          else '<td data-v="">not recorded</td>')
@@ -712,7 +712,7 @@ def _index(runs: list[Run], broken: list[Broken], curve_images: dict[str, str], 
     if broken:
         body.append(_folders_table(broken, "broken-table", "broken"))
     else:
-        body.append('<p class="note">None.</p>')
+        body.append('<p class="note">Every result folder could be read.</p>')
     return _page("graspbench — leaderboard", "\n".join(body), 0)
 
 
