@@ -78,7 +78,7 @@ def _row(path: Path, root: Path) -> dict[str, Any]:
     names = table_protocols(t, meta)
     task = str(meta.get("task", task_dir))
     row = {
-        "task": task, "hand": hand_of(task, meta), "method": str(meta.get("method", method_dir)),
+        "task": task, "hand": hand_of(task, meta), "method": str(meta.get("method_name") or meta.get("method", method_dir)),
         "objects": scope["n_objects"], "as written": scope["as_written"], "protocol": names[0],
         "samples/object": meta.get("samples_per_object"), "perturbations": meta.get("perturbations"),
         "valid": m.get("valid"), "avg force closure": m.get("force_closure"), "fc lo": ci[0], "fc hi": ci[1],

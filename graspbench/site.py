@@ -122,7 +122,9 @@ class SiteError(Exception):
 
 @dataclass
 class Run:
-    """One readable results folder: its table1.json (`doc`), derived numbers, and where it goes."""
+    """One readable results folder: its table1.json (`doc`), derived numbers, and where it goes. `method`:
+    the name shown (the recorded `method_name` of a plug-in, else the folder's name); the page is named
+    by the folder."""
 
     task: str
     method: str
@@ -135,7 +137,7 @@ class Run:
 
     @property
     def slug(self) -> str:
-        return f"{self.task}--{self.hand}--{self.method}"
+        return f"{self.task}--{self.hand}--{self.folder.name}"
 
     @property
     def page(self) -> str:
@@ -295,7 +297,8 @@ def collect_runs(results_root: Path) -> tuple[list[Run], list[Broken]]:
                 broken.append(Broken(rel, f"table1.json unreadable: {type(exc).__name__}: {exc}"[:300]))
                 continue
             meta = doc.get("meta", {}) or {}
-            run = Run(str(meta.get("task", task_dir.name)), folder.name, _hand_of(task_dir.name, meta), folder, doc)
+            label = str(meta.get("method_name") or folder.name)  # a plug-in's own name, as in leaderboard.md
+            run = Run(str(meta.get("task", task_dir.name)), label, _hand_of(task_dir.name, meta), folder, doc)
             samples = folder / "samples.csv"
             if samples.is_file() and meta.get("perturbations") is not None:
                 try:
