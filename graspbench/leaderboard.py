@@ -27,10 +27,10 @@ from graspbench.report import (FC_FOOTNOTE, PAPER_HAND, PAPER_MEAN, PAPER_TABLE1
 PAPER_NAME = "paper (Schmidt et al. 2018)"
 NOT_AS_WRITTEN = ("‡ not its task as written: the run's evaluation objects, samples or copies differ from the task "
                   "file's (a subset or a modified run, in its own results folder)")
-HEADER = ["task", "hand", "method", "objects", "as written", "protocol", "samples/object", "perturbations", "valid",
+HEADER = ["task", "hand", "method", "protocol", "objects", "samples/object", "perturbations", "valid",
           "avg force closure", "fc lo",
           "fc hi", "avg force closure (colliding left out)", "quality", "avpp", "nominal fc", "epsilon", "failures",
-          "r vs paper (fc)", "protocols", "commit", "date"]
+          "r vs paper (fc)", "protocols", "as written", "commit", "date"]
 # Per protocol P (columns "P: <metric>"), after HEADER in the CSV; the Markdown's second table.
 PROTOCOL_FIELDS = (("avg force closure", "force_closure"), ("avg force closure (colliding left out)",
                                                              "force_closure_valid"),
@@ -154,7 +154,7 @@ def protocol_columns(rows: list[dict[str, Any]]) -> list[str]:
 
 
 def markdown(rows: list[dict[str, Any]]) -> str:
-    header = ["task", "hand", "method", "objects", "protocol", "samples/object", "perturbations", "valid",
+    header = ["task", "hand", "method", "protocol", "objects", "samples/object", "perturbations", "valid",
               "avg force closure (95% CI)",
               "avg FC, colliding copies left out", "quality", "AVPP necessary", "nominal FC", "classical ε", "failures",
               "r vs paper", "commit", "date"]
@@ -165,15 +165,15 @@ def markdown(rows: list[dict[str, Any]]) -> str:
              "scored side by side, on the same executed grasps. Average Force Closure has two denominators: "
              "displaced copies that start in collision counted as failures, or left out. `r vs paper`: Pearson r of the "
              "run's per-object force closure (simox, colliding copies = failures) with the paper's Table I.", "",
-             "| " + " | ".join(header) + " |", "|" + "|".join(["---"] * 3 + ["---:", "---"] + ["---:"] * (len(header) - 5)) + "|"]
+             "| " + " | ".join(header) + " |", "|" + "|".join(["---"] * 4 + ["---:"] * (len(header) - 4)) + "|"]
     paper_mark = lambda r: " †" if r["method"] == PAPER_NAME else ""  # noqa: E731
     for r in rows:
         fc = _pct(r["avg force closure"]) + paper_mark(r)
         if r["fc lo"] is not None and r["fc hi"] is not None:
             fc += f" [{100 * r['fc lo']:.1f}–{100 * r['fc hi']:.1f}%]"
         fcv = r.get("avg force closure (colliding left out)")
-        cells = [r["task"], r["hand"], r["method"] + ("" if r.get("as written", True) else " ‡"),
-                 "–" if r.get("objects") is None else str(r["objects"]), r.get("protocol") or "–",
+        cells = [r["task"] + ("" if r.get("as written", True) else " ‡"), r["hand"], r["method"], r.get("protocol") or "–",
+                 "–" if r.get("objects") is None else str(r["objects"]),
                  "–" if r["samples/object"] is None else str(r["samples/object"]),
                  "–" if r["perturbations"] is None else str(r["perturbations"]), _pct(r["valid"]), fc,
                  ("not recorded" if fcv is None else _pct(fcv) + paper_mark(r)),
@@ -202,8 +202,8 @@ def markdown(rows: list[dict[str, Any]]) -> str:
             a, b = v["avg force closure"], v["avg force closure (colliding left out)"]
             fcs.append(f"{_pct(a)}{paper_mark(r)} / {'not recorded' if b is None else _pct(b) + paper_mark(r)}")
             qs.append(_num(v["quality"], ".3f" if p == "simox" else ".4f"))
-        method = r["method"] + ("" if r.get("as written", True) else " ‡")
-        lines.append("| " + " | ".join([r["task"], r["hand"], method] + fcs + qs) + " |")
+        task = r["task"] + ("" if r.get("as written", True) else " ‡")
+        lines.append("| " + " | ".join([task, r["hand"], r["method"]] + fcs + qs) + " |")
     return "\n".join(lines) + "\n"
 
 

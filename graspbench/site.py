@@ -369,17 +369,19 @@ def _page(title: str, body: str, depth: int) -> str:
 
 
 # ---------------------------------------------------------------------- pages
-def _task_cell(task: str) -> str:
-    """A task name that may break after its "@" (a task run with another hand: table1-quick@leap_hand_right)."""
-    return "@<wbr>".join(f'<span class="nw">{_e(part)}</span>' for part in task.split("@"))
-
-
-def _method_cell(r: Run) -> str:
-    """The method's name, linked to its page, and the mark of a run that is not its task as written."""
+def _task_cell(r: Run) -> str:
+    """The task's name, which may break after its "@" (a task run with another hand:
+    table1-quick@leap_hand_right), and the mark of a run that is not its task as written."""
     mark = ("" if r.scope["as_written"] else
             '<span class="badge alt" title="not its task as written: the evaluation objects, samples or copies '
             'differ from the task file’s">‡ subset</span>')
-    return f'<td class="l"><a href="{_e(r.page)}">{_e(r.method)}</a>{mark}</td>'
+    name = "@<wbr>".join(f'<span class="nw">{_e(part)}</span>' for part in r.task.split("@"))
+    return f'<td class="l task">{name}{mark}</td>'
+
+
+def _method_cell(r: Run) -> str:
+    """The method's name, linked to its page."""
+    return f'<td class="l"><a href="{_e(r.page)}">{_e(r.method)}</a></td>'
 
 
 def _leaderboard(runs: list[Run]) -> str:
@@ -397,7 +399,7 @@ def _leaderboard(runs: list[Run]) -> str:
         m, meta = r.table["mean"], r.meta
         den = r.value(m, r.protocols[0], "force_closure_valid")[0]
         entries.append(((r.task, -(_num(m.get("force_closure")) or -1.0), r.method),
-            "<tr>" + f'<td class="l task">{_task_cell(r.task)}</td><td class="l">{_e(r.hand)}</td>' + _method_cell(r)
+            "<tr>" + _task_cell(r) + f'<td class="l">{_e(r.hand)}</td>' + _method_cell(r)
             + _td(r.scope["n_objects"], "count")
             + _td(meta.get("samples_per_object"), "count") + _td(meta.get("perturbations"), "count")
             + _td(m.get("valid"), "rate") + _td(m.get("force_closure"), "rate", _ci("rate", m.get("force_closure_ci")))
@@ -461,7 +463,7 @@ def _protocols(runs: list[Run]) -> str:
                 v, _ci = r.value(m, p, k) if p in r.protocols else (None, None)
                 cells.append(_td(v, _score_kind(p, r) if k == "quality" else "rate") if v is not None
                              else _NOT_RECORDED)
-        out.append(f'<tr><td class="l task">{_task_cell(r.task)}</td><td class="l">{_e(r.hand)}</td>' + _method_cell(r)
+        out.append("<tr>" + _task_cell(r) + f'<td class="l">{_e(r.hand)}</td>' + _method_cell(r)
                    + f'<td class="l">{_e(r.protocols[0])}</td>' + "".join(cells) + "</tr>")
     out.append("</tbody></table></div>")
     return "\n".join(out)

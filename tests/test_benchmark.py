@@ -493,7 +493,7 @@ def test_run_command_writes_every_result_file_and_a_leaderboard_row(task, fresh,
     assert len(samples) == 1 + 2 and samples[0].startswith("object,sample_index")
     assert [row["object"] for row in table["objects"]] == ["ball"]
     board = (results_dir() / "leaderboard.md").read_text()
-    assert re.search(r"\| tiny \| armar3_right \| centroid \| simox \| 2 \| 5 \|", board), board
+    assert re.search(r"\| tiny \| armar3_right \| centroid \| simox \| 1 \| 2 \| 5 \|", board), board  # 1 object
     # a second run finds every chunk done and rewrites the same table
     assert main(["run", "--task", "tiny", "--method", "centroid", "--workers", "1"]) == 0
     assert json.loads((folder / "table1.json").read_text())["table"] == table

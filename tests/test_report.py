@@ -347,10 +347,11 @@ def test_leaderboard_counts_objects_and_marks_a_run_not_as_written(tmp_path):
     assert rows["oracle"]["objects"] == "1" and rows["oracle"]["as written"] == "False"
     assert rows["paper (Schmidt et al. 2018)"]["objects"] == "19"
     text = md.read_text()
-    assert "| table1-quick~1a2b3c | armar3_right | oracle ‡ | 1 |" in text
-    assert "| table1-quick | armar3_right | dcnn | 1 |" in text and leaderboard.NOT_AS_WRITTEN in text
+    assert "| table1-quick~1a2b3c ‡ | armar3_right | oracle | simox | 1 |" in text
+    assert "| table1-quick | armar3_right | dcnn | simox | 1 |" in text and leaderboard.NOT_AS_WRITTEN in text
     index = build_site(tmp_path, tmp_path / "site").path.read_text()
     assert index.count("‡ subset") == 2  # the leaderboard and the protocol comparison, the oracle's row only
+    assert index.count('<span class="nw">table1-quick~1a2b3c</span><span class="badge alt"') == 2
     assert "<th>objects</th>" in index
 
 
