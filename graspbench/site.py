@@ -102,7 +102,7 @@ td.nr { white-space: normal; color: #66727c; font-size: 0.9em; min-width: 5em; }
 table.sortable th[aria-sort="ascending"]::after { content: " \\2191"; color: #1d2125; }
 table.sortable th[aria-sort="descending"]::after { content: " \\2193"; color: #1d2125; }
 tr.paper td { background: #fff6d6; font-style: italic; }
-span.badge { background: #c58a00; color: white; border-radius: 3px; padding: 0 0.35em; font-size: 0.75em;
+span.badge { background: #c58a00; color: white; border-radius: 3px; padding: 0 0.35em; font-size: 0.75em; white-space: nowrap;
              font-style: normal; margin-left: 0.3em; }
 span.ci, span.paper { color: #66727c; font-size: 0.9em; }
 span.dagger { color: #c58a00; font-weight: 600; cursor: help; }
@@ -373,8 +373,8 @@ def _task_cell(r: Run) -> str:
     """The task's name, which may break after its "@" (a task run with another hand:
     table1-quick@leap_hand_right), and the mark of a run that is not its task as written."""
     mark = ("" if r.scope["as_written"] else
-            '<span class="badge alt" title="not its task as written: the evaluation objects, samples or copies '
-            'differ from the task file’s">‡ subset</span>')
+            ' <span class="dagger as-written" title="not its task as written: the evaluation objects, samples or '
+            'copies differ from the task file’s">‡</span>')
     name = "@<wbr>".join(f'<span class="nw">{_e(part)}</span>' for part in r.task.split("@"))
     return f'<td class="l task">{name}{mark}</td>'
 
@@ -411,7 +411,7 @@ def _leaderboard(runs: list[Run]) -> str:
     for task in sorted({r.task for r in runs} & set(PAPER_TASKS)):
         entries.append(((task, -PAPER_MEAN["force_closure"], PAPER_NAME),
             f'<tr class="paper"><td class="l">{_e(task)}</td><td class="l">{_e(PAPER_HAND)}</td>'
-            f'<td class="l" title="{_e(PAPER_NAME)}">Schmidt et al. 2018<span class="badge">paper</span></td>'
+            f'<td class="l wrap" title="{_e(PAPER_NAME)}">Schmidt et al. 2018<span class="badge">paper</span></td>'
             + _td(len(PAPER_TABLE1), "count") + '<td data-v="256">256</td><td data-v="300">300</td>'
             + _td(PAPER_MEAN["valid"], "rate") + _td(PAPER_MEAN["force_closure"], "rate", _DAGGER)
             + _td(PAPER_MEAN["force_closure"], "rate", _DAGGER) + _td(PAPER_MEAN["quality"], "score")

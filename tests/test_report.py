@@ -350,8 +350,8 @@ def test_leaderboard_counts_objects_and_marks_a_run_not_as_written(tmp_path):
     assert "| table1-quick~1a2b3c ‡ | armar3_right | oracle | simox | 1 |" in text
     assert "| table1-quick | armar3_right | dcnn | simox | 1 |" in text and leaderboard.NOT_AS_WRITTEN in text
     index = build_site(tmp_path, tmp_path / "site").path.read_text()
-    assert index.count("‡ subset") == 2  # the leaderboard and the protocol comparison, the oracle's row only
-    assert index.count('<span class="nw">table1-quick~1a2b3c</span><span class="badge alt"') == 2
+    assert index.count('<span class="nw">table1-quick~1a2b3c</span> <span class="dagger as-written"') == 2  # both tables
+    assert index.count('class="dagger as-written"') == 2 and "not its task as written" in index
     assert "<th>objects</th>" in index
 
 
