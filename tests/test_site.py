@@ -374,6 +374,13 @@ def test_a_rebuild_draws_only_the_pictures_whose_inputs_changed(tmp_path, monkey
     build_site(root, out)
     assert not (out / "runs" / slugs["centroid"]).exists() and not (out / f"runs/{slugs['centroid']}.html").exists()
 
+    # the reference: a build from scratch of the same results gives the same files, byte for byte
+    build_site(root, tmp_path / "fresh")
+    files = sorted(p.relative_to(out) for p in out.rglob("*") if p.is_file())
+    assert files == sorted(p.relative_to(tmp_path / "fresh") for p in (tmp_path / "fresh").rglob("*") if p.is_file())
+    for rel in files:
+        assert (out / rel).read_bytes() == (tmp_path / "fresh" / rel).read_bytes(), rel
+
 
 def test_the_plotting_codes_version_is_part_of_the_key(tmp_path, monkeypatch):
     import graspbench.site_plots as plots
