@@ -3,6 +3,11 @@
 The hand of a row: `meta.hand` of its table1.json, else the hand of its task file (runs made before
 the hand was recorded); a run with `--hand H` lives under results/<task>@H/ and names H.
 
+Each row says how many objects the run evaluated ("objects") and whether it is its task as written
+("as written": False for a run whose evaluation objects, samples or copies differ from the task file's;
+marked ‡ in the Markdown). A table1.json from before these fields counts the objects of its per-object
+rows and is taken as written (`run_scope`).
+
 Rebuilt from the tables alone (never from a run in memory), so it is the same whoever builds it and
 whenever: no timestamps of its own, rows sorted by task, then Average Force Closure (best first).
 """
@@ -16,12 +21,14 @@ import warnings
 from pathlib import Path
 from typing import Any
 
-from graspbench.report import PAPER_HAND, FC_FOOTNOTE, PAPER_MEAN, protocol_value, read_table, table_protocols
+from graspbench.report import (FC_FOOTNOTE, PAPER_HAND, PAPER_MEAN, PAPER_TABLE1, PAPER_TASKS, protocol_value,
+                               read_table, table_protocols)
 
 PAPER_NAME = "paper (Schmidt et al. 2018)"
-# Tasks whose objects and protocol are the paper's, so the paper's mean belongs beside them.
-PAPER_TASKS = ("table1", "table1-quick")
-HEADER = ["task", "hand", "method", "protocol", "objects", "samples/object", "perturbations", "valid", "avg force closure", "fc lo",
+NOT_AS_WRITTEN = ("‡ not its task as written: the run's evaluation objects, samples or copies differ from the task "
+                  "file's (a subset or a modified run, in its own results folder)")
+HEADER = ["task", "hand", "method", "protocol", "objects", "samples/object", "perturbations", "valid",
+          "avg force closure", "fc lo",
           "fc hi", "avg force closure (colliding left out)", "quality", "avpp", "nominal fc", "epsilon", "failures",
           "r vs paper (fc)", "protocols", "as written", "commit", "date"]
 # Per protocol P (columns "P: <metric>"), after HEADER in the CSV; the Markdown's second table.
@@ -32,8 +39,38 @@ PROTOCOL_FIELDS = (("avg force closure", "force_closure"), ("avg force closure (
 PROTOCOL_ORDER = ("simox", "classical", "soft")
 
 
+def run_scope(doc: dict[str, Any]) -> dict[str, Any]:
+    """What a run evaluated, from its table1.json `doc`: {"objects": [names], "n_objects": int,
+    "as_written": bool}. Read from `meta` (else the top level); a table1.json from before these fields:
+    the objects of its per-object rows that have samples, as written. A field of the wrong type raises
+    a ValueError naming it."""
+    meta = doc.get("meta") or {}
+
+    def field(name: str) -> Any:
+        return meta[name] if name in meta else doc.get(name)
+
+    rows = (doc.get("table") or {}).get("objects") or []
+    objects = field("objects")
+    if objects is None:
+        objects = [str(r["object"]) for r in rows if isinstance(r, dict) and r.get("samples")]
+    elif not isinstance(objects, list) or not all(isinstance(o, str) for o in objects):
+        raise ValueError(f"table1.json: \"objects\" must be a list of object names, got {objects!r:.80}")
+    n = field("n_objects")
+    if n is None:
+        n = len(objects)
+    elif not isinstance(n, int) or isinstance(n, bool) or n < 0:
+        raise ValueError(f"table1.json: \"n_objects\" must be a whole number >= 0, got {n!r}")
+    written = field("as_written")
+    if written is None:
+        written = True
+    elif not isinstance(written, bool):
+        raise ValueError(f"table1.json: \"as_written\" must be true or false, got {written!r}")
+    return {"objects": list(objects), "n_objects": int(n), "as_written": written}
+
+
 def _row(path: Path, root: Path) -> dict[str, Any]:
     doc = read_table(path)
+    scope = run_scope(doc)
     meta, t = doc.get("meta", {}) or {}, doc["table"]
     m = t["mean"]
     task_dir, method_dir = path.parent.parent.name, path.parent.name
@@ -42,8 +79,7 @@ def _row(path: Path, root: Path) -> dict[str, Any]:
     task = str(meta.get("task", task_dir))
     row = {
         "task": task, "hand": hand_of(task, meta), "method": str(meta.get("method_name") or meta.get("method", method_dir)),
-        "protocol": names[0], "objects": meta.get("n_objects", len(t.get("objects") or []) or None),
-        "as written": meta.get("as_written", True),  # runs made before it was recorded were their task files
+        "objects": scope["n_objects"], "as written": scope["as_written"], "protocol": names[0],
         "samples/object": meta.get("samples_per_object"), "perturbations": meta.get("perturbations"),
         "valid": m.get("valid"), "avg force closure": m.get("force_closure"), "fc lo": ci[0], "fc hi": ci[1],
         "avg force closure (colliding left out)": m.get("force_closure_valid"),
@@ -86,8 +122,8 @@ def collect(results_root: Path) -> list[dict[str, Any]]:
             warnings.warn(f"leaderboard: skipping {path}: {exc}")
     for task in sorted({r["task"] for r in rows} & set(PAPER_TASKS)):
         fc = PAPER_MEAN["force_closure"]  # one number; the paper does not say which denominator (both shown)
-        rows.append({"task": task, "hand": "armar3_right", "method": PAPER_NAME, "protocol": "simox", "objects": 19,
-                     "as written": True, "samples/object": 256,
+        rows.append({"task": task, "hand": "armar3_right", "method": PAPER_NAME, "objects": len(PAPER_TABLE1),
+                     "as written": True, "protocol": "simox", "samples/object": 256,
                      "perturbations": 300, "valid": PAPER_MEAN["valid"], "avg force closure": fc,
                      "fc lo": None, "fc hi": None, "avg force closure (colliding left out)": fc,
                      "quality": PAPER_MEAN["quality"], "avpp": PAPER_MEAN["avpp"], "nominal fc": None,
@@ -149,7 +185,8 @@ def markdown(rows: list[dict[str, Any]]) -> str:
                  "–" if not r["commit"] else f"`{str(r['commit'])[:10]}`", "–" if not r["date"] else str(r["date"])]
         lines.append("| " + " | ".join(cells) + " |")
     names = protocol_columns(rows)
-    lines += ["", FC_FOOTNOTE, "", "## Protocols side by side", "",
+    lines += ["", FC_FOOTNOTE, ""] + ([NOT_AS_WRITTEN, ""] if any(not r.get("as written", True) for r in rows) else [])
+    lines += ["## Protocols side by side", "",
               "Per protocol: average force closure with colliding copies counted as failures / left out, and the "
               "protocol's quality (Simox's for simox, the Ferrari–Canny ε for classical and soft). "
               "“not recorded”: the run did not score that protocol (nothing here is estimated).", ""]
@@ -167,7 +204,8 @@ def markdown(rows: list[dict[str, Any]]) -> str:
             a, b = v["avg force closure"], v["avg force closure (colliding left out)"]
             fcs.append(f"{_pct(a)}{paper_mark(r)} / {'not recorded' if b is None else _pct(b) + paper_mark(r)}")
             qs.append(_num(v["quality"], ".3f" if p == "simox" else ".4f"))
-        lines.append("| " + " | ".join([r["task"], r["hand"], r["method"]] + fcs + qs) + " |")
+        task = r["task"] + ("" if r.get("as written", True) else " ‡")
+        lines.append("| " + " | ".join([task, r["hand"], r["method"]] + fcs + qs) + " |")
     return "\n".join(lines) + "\n"
 
 
