@@ -334,7 +334,8 @@ def test_every_protocol_scores_the_same_closings_with_both_denominators(task, fr
         assert got["force_closure_valid"] == pytest.approx(
             np.mean([r["protocols"][name]["robustness_valid"] for r in recs]))
     md = (res.folder / "table1.md").read_text()
-    assert "## Protocol `soft`" in md and "definition not given in the paper" in md
+    # a task that is not the paper's (table1, table1-quick with ARMAR-III) sets no paper footnote beside it
+    assert "## Protocol `soft`" in md and "colliding copies" in md and "definition not given in the paper" not in md
     samples = (res.folder / "samples.csv").read_text().splitlines()[0].split(",")
     assert "soft:robustness_valid" in samples and "robustness_valid" in samples
 
