@@ -8,6 +8,10 @@ Each row says how many objects the run evaluated ("objects") and whether it is i
 marked ‡ in the Markdown). A table1.json from before these fields counts the objects of its per-object
 rows and is taken as written (`run_scope`).
 
+"hold rate": the mean over objects of the share of samples whose nominal grasp holds in the dynamic
+hold test (`graspbench.physics.hold`; Table I's "Holds"), for runs made with the test (`meta.hold.enabled`);
+"—" in the Markdown (empty in the CSV) for a run without it: an older table, or the test turned off.
+
 Rebuilt from the tables alone (never from a run in memory), so it is the same whoever builds it and
 whenever: no timestamps of its own, rows sorted by task, then Average Force Closure (best first).
 """
@@ -29,8 +33,8 @@ NOT_AS_WRITTEN = ("‡ not its task as written: the run's evaluation objects, sa
                   "file's (a subset or a modified run, in its own results folder)")
 HEADER = ["task", "hand", "method", "protocol", "objects", "samples/object", "perturbations", "valid",
           "avg force closure", "fc lo",
-          "fc hi", "avg force closure (colliding left out)", "quality", "avpp", "nominal fc", "epsilon", "failures",
-          "r vs paper (fc)", "protocols", "as written", "commit", "date"]
+          "fc hi", "avg force closure (colliding left out)", "quality", "avpp", "nominal fc", "epsilon", "hold rate",
+          "failures", "r vs paper (fc)", "protocols", "as written", "commit", "date"]
 # Per protocol P (columns "P: <metric>"), after HEADER in the CSV; the Markdown's second table.
 PROTOCOL_FIELDS = (("avg force closure", "force_closure"), ("avg force closure (colliding left out)",
                                                              "force_closure_valid"),
@@ -68,6 +72,17 @@ def run_scope(doc: dict[str, Any]) -> dict[str, Any]:
     return {"objects": list(objects), "n_objects": int(n), "as_written": written}
 
 
+def hold_rate(doc: dict[str, Any]) -> float | None:
+    """A table1.json `doc`'s hold rate (its mean row's "hold": the mean over objects), or None for a run
+    without the hold test (no `meta.hold`, or not enabled: an older table, or the test off)."""
+    meta = doc.get("meta") or {}
+    hold = meta.get("hold") if isinstance(meta, dict) else None
+    if not isinstance(hold, dict) or not hold.get("enabled"):
+        return None
+    v = ((doc.get("table") or {}).get("mean") or {}).get("hold")
+    return float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) else None
+
+
 def _row(path: Path, root: Path) -> dict[str, Any]:
     doc = read_table(path)
     scope = run_scope(doc)
@@ -84,7 +99,7 @@ def _row(path: Path, root: Path) -> dict[str, Any]:
         "valid": m.get("valid"), "avg force closure": m.get("force_closure"), "fc lo": ci[0], "fc hi": ci[1],
         "avg force closure (colliding left out)": m.get("force_closure_valid"),
         "quality": m.get("quality"), "avpp": m.get("avpp"), "nominal fc": m.get("nominal_force_closure"),
-        "epsilon": m.get("epsilon"), "failures": m.get("failures"),
+        "epsilon": m.get("epsilon"), "hold rate": hold_rate(doc), "failures": m.get("failures"),
         "r vs paper (fc)": (((t.get("paper") or {}).get("agreement") or {}).get("force_closure")
                             if hand_of(task, meta) == PAPER_HAND else None),  # the paper's numbers are ARMAR-III's
         "protocols": " ".join(names),
@@ -127,7 +142,7 @@ def collect(results_root: Path) -> list[dict[str, Any]]:
                      "perturbations": 300, "valid": PAPER_MEAN["valid"], "avg force closure": fc,
                      "fc lo": None, "fc hi": None, "avg force closure (colliding left out)": fc,
                      "quality": PAPER_MEAN["quality"], "avpp": PAPER_MEAN["avpp"], "nominal fc": None,
-                     "epsilon": None, "failures": None, "r vs paper (fc)": None, "protocols": "simox", "commit": None, "date": None,
+                     "epsilon": None, "hold rate": None, "failures": None, "r vs paper (fc)": None, "protocols": "simox", "commit": None, "date": None,
                      "source": "graspbench.report.PAPER_MEAN",
                      "by_protocol": {"simox": {"avg force closure": fc, "avg force closure (colliding left out)": fc,
                                                "nominal fc": None, "quality": PAPER_MEAN["quality"]}}})
@@ -156,8 +171,8 @@ def protocol_columns(rows: list[dict[str, Any]]) -> list[str]:
 def markdown(rows: list[dict[str, Any]]) -> str:
     header = ["task", "hand", "method", "protocol", "objects", "samples/object", "perturbations", "valid",
               "avg force closure (95% CI)",
-              "avg FC, colliding copies left out", "quality", "AVPP necessary", "nominal FC", "classical ε", "failures",
-              "r vs paper", "commit", "date"]
+              "avg FC, colliding copies left out", "quality", "AVPP necessary", "nominal FC", "classical ε", "holds",
+              "failures", "r vs paper", "commit", "date"]
     lines = ["# Leaderboard", "",
              "Built from the `results/<task>/<method>/table1.json` files by `python -m graspbench leaderboard`; "
              "means over objects (see each table1.md); the paper row is the mean of the paper's Table I. The first "
@@ -165,6 +180,8 @@ def markdown(rows: list[dict[str, Any]]) -> str:
              "scored side by side, on the same executed grasps. Average Force Closure has two denominators: "
              "displaced copies that start in collision counted as failures, or left out. `r vs paper`: Pearson r of the "
              "run's per-object force closure (simox, colliding copies = failures) with the paper's Table I. "
+             "`holds`: the hold rate, the mean over objects of the share of samples whose nominal grasp holds in "
+             "MuJoCo's dynamic hold test (docs/physics.md; — : a run without the test). "
              "‡: not the task file as written (a subset of its objects, other samples or copies: "
              "results/<task>~<hash>/).", "",
              "| " + " | ".join(header) + " |", "|" + "|".join(["---"] * 4 + ["---:"] * (len(header) - 4)) + "|"]
@@ -180,6 +197,7 @@ def markdown(rows: list[dict[str, Any]]) -> str:
                  "–" if r["perturbations"] is None else str(r["perturbations"]), _pct(r["valid"]), fc,
                  ("not recorded" if fcv is None else _pct(fcv) + paper_mark(r)),
                  _num(r["quality"], ".3f"), _pct(r["avpp"]), _pct(r["nominal fc"]), _num(r["epsilon"], ".4f"),
+                 "—" if r.get("hold rate") is None else _pct(r["hold rate"]),
                  "–" if r["failures"] is None else str(r["failures"]),
                  _num(r.get("r vs paper (fc)"), ".2f"),
                  "–" if not r["commit"] else f"`{str(r['commit'])[:10]}`", "–" if not r["date"] else str(r["date"])]

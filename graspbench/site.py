@@ -1,7 +1,7 @@
 """The browsable benchmark report: a static HTML site built from the results folder.
 
 `build_site()` reads every `results/<task>/<method>/` folder (table1.json, samples.csv, examples.png,
-provenance.json, robustness_curve.json where present) and writes `results/site/`: plain HTML, one CSS
+provenance.json, robustness_curve.json, agreement.json where present) and writes `results/site/`: plain HTML, one CSS
 file, one small script (click-to-sort tables) and images — no server, nothing fetched from the internet,
 it opens from the file system. Pages:
 
@@ -11,7 +11,12 @@ it opens from the file system. Pages:
   be read, each with its reason;
 * `runs/<task>--<hand>--<method>.html` — per-object Table I of the headline protocol beside the paper's
   values, per-object bar charts with 95% CIs, the protocols side by side (means and per object, both
-  denominators) with their recorded values, the robustness curve, the example grid, provenance.
+  denominators) with their recorded values, the dynamic hold test (the hold rate, and from agreement.json
+  each analytic score's ROC AUC against holding with its 95% CI, the confusion table of force closure
+  against holding and the ROC curves), the robustness curve, the example grid, provenance.
+
+The leaderboard's "holds" column is each run's hold rate (`graspbench.leaderboard.hold_rate`); a run
+without the hold test (an older table, or the test off) shows "—" there and no hold section.
 
 Tables written before the protocol set (no "protocols" in table1.json) show their one protocol; the
 denominator that leaves colliding copies out is then derived from samples.csv, and every other protocol
@@ -43,10 +48,10 @@ from graspbench.report import (COLUMNS, FC_FOOTNOTE, PAPER_HAND, PAPER_MEAN, PAP
                                PROTOCOL_METRICS, protocol_dicts, protocol_label, protocol_value, read_table,
                                table_protocols)
 from graspbench.site_plots import (PictureCache, bars_inputs, curves_inputs, draw_bars, draw_curves, draw_examples,
-                                   examples_inputs)
+                                   draw_roc, examples_inputs, roc_inputs)
 
 SKIP_FOLDERS = ("benchmarks", "site")
-COPIED_FILES = ("table1.json", "table1.csv", "provenance.json", "robustness_curve.json")
+COPIED_FILES = ("table1.json", "table1.csv", "provenance.json", "robustness_curve.json", "agreement.json")
 MISSING = "—"  # what a cell shows for a value that is not there (never Python's None)
 
 # A dozen lines of plain JavaScript instead of a vendored library: the only behaviour needed is
@@ -133,6 +138,7 @@ class Run:
     doc: dict[str, Any]
     denominators: dict[str, Any] | None = None
     curve: dict[str, Any] | None = None
+    agreement: dict[str, Any] | None = None  # agreement.json (graspbench.physics.agreement), where present
     problems: list[str] = field(default_factory=list)
 
     @property
@@ -165,6 +171,19 @@ class Run:
                  else self.denominators["objects"].get(row.get("object"), {}))
             v, ci = d.get("valid"), None
         return v, ci
+
+    @property
+    def hold_rate(self) -> float | None:
+        """The run's hold rate (mean over objects), None without the hold test (`leaderboard.hold_rate`)."""
+        from graspbench.leaderboard import hold_rate
+
+        return hold_rate(self.doc)
+
+    @property
+    def hold_run(self) -> bool:
+        """Whether the run was made with the dynamic hold test (`meta.hold.enabled`)."""
+        hold = self.meta.get("hold")
+        return isinstance(hold, dict) and bool(hold.get("enabled"))
 
     @property
     def scope(self) -> dict[str, Any]:
@@ -319,6 +338,15 @@ def collect_runs(results_root: Path) -> tuple[list[Run], list[Broken]]:
                     run.curve = read_curve(curve)
                 except Exception as exc:
                     run.problems.append(f"robustness_curve.json unreadable: {exc}")
+            agreement = folder / "agreement.json"
+            if agreement.is_file():
+                try:
+                    doc_a = json.loads(agreement.read_text())
+                    if not isinstance(doc_a, dict) or not isinstance(doc_a.get("predictors"), list):
+                        raise ValueError("not an agreement table (no \"predictors\" list)")
+                    run.agreement = doc_a
+                except Exception as exc:
+                    run.problems.append(f"agreement.json unreadable: {type(exc).__name__}: {exc}"[:300])
             runs.append(run)
     return runs, broken
 
@@ -390,7 +418,7 @@ def _leaderboard(runs: list[Run]) -> str:
     from graspbench.leaderboard import NOT_AS_WRITTEN, PAPER_NAME
 
     head = ["task", "hand", "method", "objects", "samples / object", "copies", "valid", "avg force closure [95% CI]",
-            "FC, colliding copies left out", "quality", "AVPP necessary", "failures", "protocol"]
+            "FC, colliding copies left out", "quality", "AVPP necessary", "holds", "failures", "protocol"]
     lines = ['<div class="wide"><table class="sortable stack" id="leaderboard"><thead><tr>'
              + "".join(f"<th>{_e(h)}</th>" for h in head) + "</tr></thead><tbody>"]
 
@@ -405,7 +433,7 @@ def _leaderboard(runs: list[Run]) -> str:
             + _td(m.get("valid"), "rate") + _td(m.get("force_closure"), "rate", _ci("rate", m.get("force_closure_ci")))
             + (_td(den, "rate") if den is not None else '<td data-v="">not recorded</td>')
             + _td(m.get("quality"), _score_kind(r.protocols[0], r)) + _td(m.get("avpp"), "rate")
-            + _td(m.get("failures"), "count")
+            + _td(r.hold_rate, "rate") + _td(m.get("failures"), "count")
             + f'<td class="l" title="scored: {_e(", ".join(r.protocols))}">{_e(r.protocols[0])}'
             + (f' <span class="ci">+{len(r.protocols) - 1} more</span>' if len(r.protocols) > 1 else "") + "</td></tr>"))
     for task in sorted({r.task for r in runs} & set(PAPER_TASKS)):
@@ -415,12 +443,15 @@ def _leaderboard(runs: list[Run]) -> str:
             + _td(len(PAPER_TABLE1), "count") + '<td data-v="256">256</td><td data-v="300">300</td>'
             + _td(PAPER_MEAN["valid"], "rate") + _td(PAPER_MEAN["force_closure"], "rate", _DAGGER)
             + _td(PAPER_MEAN["force_closure"], "rate", _DAGGER) + _td(PAPER_MEAN["quality"], "score")
-            + _td(PAPER_MEAN["avpp"], "rate") + f'<td data-v="">{MISSING}</td><td class="l">Simox</td></tr>'))
+            + _td(PAPER_MEAN["avpp"], "rate") + f'<td data-v="">{MISSING}</td><td data-v="">{MISSING}</td>'
+            '<td class="l">Simox</td></tr>'))
     lines += [h for _, h in sorted(entries, key=lambda e: e[0])]
     lines.append("</tbody></table></div>")
     notes = ["Each run’s headline protocol (column “protocol”; every protocol it scored: the protocol comparison "
-             "below); “copies”: the displaced copies per grasp. Nominal FC, classical ε, commit and date: on each "
-             "run’s page.", FC_FOOTNOTE]
+             "below); “copies”: the displaced copies per grasp; “holds”: the hold rate, the share of samples "
+             "whose nominal grasp holds in MuJoCo’s dynamic hold test, mean over objects (— : a run without the "
+             "test; how well each analytic score predicts holding: on each run’s page). Nominal FC, classical ε, "
+             "commit and date: on each run’s page.", FC_FOOTNOTE]
     if any(not r.scope["as_written"] for r in runs):
         notes.append(NOT_AS_WRITTEN)
     lines.append('<p class="note">' + " ".join(_e(n) for n in notes) + "</p>")
@@ -573,7 +604,7 @@ def _run_page(run: Run, images: dict[str, str]) -> str:
              "Average Force Closure, colliding copies = failures" + fc_paper,
              "Average Force Closure, colliding copies left out" + fc_paper,
              cols["quality"].header + (pp if simox_head else ""), cols["avpp"].header + pp,
-             "nominal FC", "classical ε", "AVPP distance", "failures"])
+             "nominal FC", "classical ε"] + (["holds"] if run.hold_run else []) + ["AVPP distance", "failures"])
     scope = run.scope
     objects = f"{scope['n_objects']} objects"
     if not scope["as_written"]:
@@ -588,6 +619,8 @@ def _run_page(run: Run, images: dict[str, str]) -> str:
                "are Simox’s, so they stand beside the simox protocol only). " if with_paper else
                "Each cell: the value and its 95% bootstrap CI. The paper’s values are not shown: they belong to the "
                f"paper’s tasks ({', '.join(PAPER_TASKS)}) with its hand ({PAPER_HAND}). ")
+            + (f"Hold rate (MuJoCo’s dynamic hold test, mean over objects): {_fmt('rate', run.hold_rate)}; "
+               '<a href="#hold">how well each analytic score predicts it</a>. ' if run.hold_run else "")
             + "Click a header to sort.</p>"]
     for prob in run.problems:
         body.append(f'<p class="broken">{_e(prob)}</p>')
@@ -608,8 +641,10 @@ def _run_page(run: Run, images: dict[str, str]) -> str:
                                      if shown and pk in p else "")
             cells.append(_td(v, kind, extra) if v is not None or k != "force_closure_valid"
                          else '<td data-v="">not recorded</td>')
-        cells += [_td(r.get("nominal_force_closure"), "rate"), _td(r.get("epsilon"), "epsilon"),
-                  _td(r.get("avpp_distance_mm"), "mm"), _td(r.get("failures"), "count")]
+        cells += [_td(r.get("nominal_force_closure"), "rate"), _td(r.get("epsilon"), "epsilon")]
+        if run.hold_run:
+            cells.append(_td(r.get("hold"), "rate", _ci("rate", r.get("hold_ci"))))
+        cells += [_td(r.get("avpp_distance_mm"), "mm"), _td(r.get("failures"), "count")]
         return f'<tr{cls}>' + "".join(cells) + "</tr>"
 
     for r in t["objects"]:
@@ -621,6 +656,7 @@ def _run_page(run: Run, images: dict[str, str]) -> str:
         body.append('<h2 id="bars">Per object, with 95% confidence intervals</h2>'
                     f'<img class="plot" src="{_e(images["bars"])}" alt="per-object bar charts of {_e(run.slug)}">')
     body += _protocol_section(run)
+    body += _hold_section(run, images)
     legacy = not isinstance(t.get("protocols"), list)  # else both denominators of every protocol are above
     if legacy and den.get("objects"):
         body.append('<h2 id="denominators">The two force-closure denominators (derived)</h2>')
@@ -670,6 +706,58 @@ def _run_page(run: Run, images: dict[str, str]) -> str:
     body.append(f'<p class="note">Files: {links}. Per-sample records: <code>results/{_e(run.task)}/'
                 f"{_e(run.folder.name)}/samples.csv</code> in the repository.</p>")
     return _page(f"{run.task} · {run.hand} · {run.method}", "\n".join(body), 1)
+
+
+def _hold_section(run: Run, images: dict[str, Any]) -> list[str]:
+    """The run page's dynamic hold test: the hold rate and, from agreement.json, each analytic score's
+    ROC AUC against holding (95% CI), the confusion table of nominal force closure against holding and
+    the ROC picture. Nothing for a run without the hold test and without agreement.json."""
+    a = run.agreement
+    if a is None and not run.hold_run:
+        return []
+    body = ['<h2 id="hold">Dynamic hold test: how well each analytic score predicts holding</h2>']
+    rate = (f"Hold rate: {_fmt('rate', run.hold_rate)} (mean over objects of the share of samples whose nominal "
+            "grasp holds; invalid, untested or diverged samples count as dropped). " if run.hold_run else "")
+    if a is None:
+        body.append(f'<p class="note">{_e(rate)}No readable agreement.json in this results folder: the ROC AUC of each '
+                    "analytic score is not available for this run.</p>")
+        return body
+    b = a.get("bootstrap") or {}
+    body.append(f'<p class="note">{_e(rate)}Each grasp of the run executed and hold-tested in MuJoCo (loads k·m·g '
+                "along ±x, ±y, ±z; docs/physics.md): " + _e(f"{_t(a.get('used'))} grasps with a simulation that ran "
+                f"({_t(a.get('held'))} held; {_t(a.get('diverged'))} diverged, left out) of {_t(a.get('samples'))} "
+                f"samples, hand {_t(a.get('hand'))}, headline protocol {_t(a.get('headline_protocol'))}. ROC AUC: the "
+                "probability that a held grasp scores above a dropped one (ties ½; 0.5 = chance), with its "
+                f"{_t(b.get('interval'))} bootstrap interval over {_t(b.get('n_boot'))} resamples "
+                f"(seed {_t(b.get('seed'))}).") + "</p>")
+    body.append('<table class="sortable" id="agreement"><thead><tr><th>analytic score</th><th>ROC AUC</th>'
+                "<th>95% CI</th><th>grasps</th><th>held</th></tr></thead><tbody>")
+    for r in a.get("predictors") or []:
+        if not isinstance(r, dict):
+            continue
+        ci = r.get("ci")
+        lo, hi = (_num(ci[0]), _num(ci[1])) if isinstance(ci, list) and len(ci) == 2 else (None, None)
+        ci_txt = MISSING if lo is None or hi is None else f"[{lo:.3f}–{hi:.3f}]"
+        body.append(f'<tr><td class="l">{_e(r.get("label") or r.get("predictor"))}</td>' + _td(r.get("auc"), "score")
+                    + f'<td data-v="{"" if lo is None else repr(lo)}">{ci_txt}</td>' + _td(r.get("n"), "count")
+                    + _td(r.get("held"), "count") + "</tr>")
+    body.append("</tbody></table>")
+    if not a.get("predictors"):
+        body.append('<p class="note">No grasp of this run was hold-tested with a simulation that ran: no AUC.</p>')
+    c = a.get("confusion_force_closure_vs_hold")
+    if isinstance(c, dict):
+        body.append('<p class="note">Nominal force closure (headline protocol) against the hold test, in grasps:</p>'
+                    '<table id="confusion"><thead><tr><th></th><th>held</th><th>dropped</th></tr></thead><tbody>'
+                    '<tr><td class="l">force closure</td>' + _td(c.get("fc_held"), "count")
+                    + _td(c.get("fc_dropped"), "count") + '</tr><tr><td class="l">no force closure</td>'
+                    + _td(c.get("no_fc_held"), "count") + _td(c.get("no_fc_dropped"), "count") + "</tr></tbody></table>")
+    if "roc" in images:
+        body.append(f'<img class="plot" src="{_e(images["roc"])}" alt="ROC curves of the analytic scores against '
+                    f'the hold test, {_e(run.slug)}">')
+    elif a.get("predictors"):
+        body.append('<p class="note">No ROC curves: this agreement.json holds no curve points (written before they '
+                    "were recorded); the next run of this task and method writes them.</p>")
+    return body
 
 
 def _other_protocols(run: Run) -> list[str]:
@@ -808,6 +896,15 @@ def build_site(results_root: Path | None = None, out: Path | None = None) -> Sit
                 images["curve"] = rel + "robustness_curve.png"
             except Exception as exc:
                 run.problems.append(f"robustness curve not drawn: {type(exc).__name__}: {exc}")
+        if run.agreement is not None:
+            try:
+                inputs = roc_inputs(run.agreement, title=f"Analytic scores vs the hold test — {run.task}, {run.hand}, "
+                                                         f"{run.method}")
+                if inputs is not None:
+                    w.files.append(cache.picture(f"runs/{rel}roc.png", "roc", inputs, draw_roc))
+                    images["roc"] = rel + "roc.png"
+            except Exception as exc:
+                run.problems.append(f"ROC curves not drawn: {type(exc).__name__}: {exc}")
         for name in COPIED_FILES:
             if (run.folder / name).is_file():
                 w.data(d / name, (run.folder / name).read_bytes())

@@ -199,3 +199,51 @@ def draw_curves(inputs: dict[str, Any], out: Path) -> Path:
     from graspbench.robustness_curve import plot_curves
 
     return plot_curves(inputs["curves"], out, title=inputs["title"])
+
+
+# ---------------------------------------------------------------------- ROC curves of the hold test
+def roc_inputs(agreement: dict[str, Any], *, title: str) -> dict[str, Any] | None:
+    """What the ROC picture of a run's agreement.json shows: per analytic score its label, AUC and curve
+    points (FPR, TPR), and the title; None when no score holds curve points (an agreement.json written
+    before they were recorded, or no grasp hold-tested)."""
+    curves = []
+    for r in agreement.get("predictors") or []:
+        roc = r.get("roc") if isinstance(r, dict) else None
+        if not isinstance(roc, dict) or not roc.get("fpr") or len(roc.get("fpr", [])) != len(roc.get("tpr", [])):
+            continue
+        curves.append({"predictor": str(r.get("predictor")), "label": str(r.get("label") or r.get("predictor")),
+                       "auc": _num(r.get("auc")), "fpr": [float(v) for v in roc["fpr"]],
+                       "tpr": [float(v) for v in roc["tpr"]]})
+    if not curves:
+        return None
+    return {"curves": curves, "title": title, "used": agreement.get("used"), "held": agreement.get("held")}
+
+
+def draw_roc(inputs: dict[str, Any], out: Path) -> Path:
+    """Each analytic score's ROC curve against the hold test on one set of axes, the chance diagonal
+    dashed, the AUC in the legend (beside the axes, outside the data; the picture cropped to fit it)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from graspbench.viz import PALETTE, save_figure
+
+    fig, ax = plt.subplots(figsize=(8.6, 4.6))
+    ax.plot([0, 1], [0, 1], "--", color="#9aa7b1", linewidth=1, label="chance (AUC 0.5)")
+    styles = ("-", "-", "--", "-.", ":", "-")
+    for i, c in enumerate(inputs["curves"]):
+        auc = "–" if c["auc"] is None else f"{c['auc']:.3f}"
+        # earlier curves wider: a curve that coincides with a later one (the same decisions) stays visible
+        ax.plot(c["fpr"], c["tpr"], styles[i % len(styles)], color=PALETTE[i % len(PALETTE)],
+                linewidth=max(3.4 - 0.45 * i, 1.0), label=f"{c['label']} (AUC {auc})")
+    ax.set_xlim(-0.01, 1.01)
+    ax.set_ylim(-0.01, 1.01)
+    ax.set_aspect("equal")
+    ax.set_xlabel("false-positive rate (dropped grasps predicted to hold)", fontsize=9)
+    ax.set_ylabel("true-positive rate (held grasps predicted)", fontsize=9)
+    ax.grid(alpha=0.3)
+    sub = (f"{inputs['used']} hold-tested grasps, {inputs['held']} held" if inputs.get("used") is not None else "")
+    ax.set_title(inputs["title"] + (f"\n{sub}" if sub else ""), fontsize=9)
+    ax.legend(loc="center left", bbox_to_anchor=(1.02, 0.5), fontsize=8, frameon=False)
+    return save_figure(fig, out, dpi=80, bbox_inches="tight")  # the legend beside the axes is inside the picture

@@ -12,8 +12,11 @@ For every sample whose nominal grasp was hold-tested and whose simulation ran (`
 Each gets the ROC AUC (the probability that a held grasp scores above a dropped one, ties counting
 ½: the Mann–Whitney statistic) with a 95 % percentile bootstrap interval over the samples
 (`n_boot` resamples from `numpy.random.default_rng(seed)`; resamples with only one outcome are
-skipped and counted), and the confusion table of nominal force closure against holding. Scores a
-run did not record (a protocol it did not score) are left out by name.
+skipped and counted), its ROC curve (`roc`: the points (FPR, TPR) of "held when the score is at
+least the threshold", thresholds from the highest score down, starting at (0, 0) with threshold None;
+points on a straight segment between two kept ones are dropped, so the curve is exact with fewer
+points; rounded to 6 digits) and the confusion table of nominal force closure against holding. Scores
+a run did not record (a protocol it did not score) are left out by name.
 """
 
 from __future__ import annotations
@@ -58,6 +61,30 @@ def roc_auc_reference(scores, labels) -> float | None:
         return None
     d = pos[:, None] - neg[None, :]
     return float(((d > 0).sum() + 0.5 * (d == 0).sum()) / d.size)
+
+
+def roc_curve(scores, labels) -> dict[str, list]:
+    """The ROC curve of `scores (n,)` against `labels (n,)` bool: `{"thresholds", "fpr", "tpr"}`, one
+    entry per distinct score from the highest down (the point of "predicted held when score >= t"),
+    after a first point (0, 0) with threshold None; collinear interior points are dropped. FPR (TPR) is
+    0 throughout when there is no dropped (held) grasp."""
+    s = np.asarray(scores, dtype=np.float64)
+    y = np.asarray(labels, dtype=bool)
+    order = np.argsort(-s, kind="mergesort")
+    s, y = s[order], y[order]
+    last = np.r_[np.flatnonzero(np.diff(s)), len(s) - 1] if len(s) else np.array([], dtype=int)
+    tps = np.r_[0, np.cumsum(y)[last]].astype(np.float64)
+    fps = np.r_[0, np.cumsum(~y)[last]].astype(np.float64)
+    thr = [None] + [float(s[i]) for i in last]
+    if len(tps) > 2:
+        keep = np.r_[True, np.logical_or(np.diff(fps, 2), np.diff(tps, 2)), True]
+        tps, fps = tps[keep], fps[keep]
+        thr = [t for t, k in zip(thr, keep) if k]
+    n1, n0 = float(y.sum()), float((~y).sum())
+    tpr = tps / n1 if n1 else np.zeros_like(tps)
+    fpr = fps / n0 if n0 else np.zeros_like(fps)
+    return {"thresholds": [None if t is None else round(t, 6) for t in thr],
+            "fpr": [round(float(v), 6) for v in fpr], "tpr": [round(float(v), 6) for v in tpr]}
 
 
 def bootstrap_auc(scores, labels, *, n_boot: int = 1000, seed: int = 0) -> dict[str, Any]:
@@ -112,8 +139,9 @@ def agreement(records: list[dict], *, n_boot: int = 1000, seed: int = 0, hand: s
     for key, label in PREDICTORS:
         if not values or any(key not in v for v in values):
             continue
-        b = bootstrap_auc([v[key] for v in values], y, n_boot=n_boot, seed=seed)
-        rows.append({"predictor": key, "label": label, **b})
+        scores = [v[key] for v in values]
+        b = bootstrap_auc(scores, y, n_boot=n_boot, seed=seed)
+        rows.append({"predictor": key, "label": label, **b, "roc": roc_curve(scores, y)})
     fc = np.array([bool(r.get("force_closure")) for r in used], dtype=bool)
     confusion = {"fc_held": int((fc & y).sum()), "fc_dropped": int((fc & ~y).sum()),
                  "no_fc_held": int((~fc & y).sum()), "no_fc_dropped": int((~fc & ~y).sum())}
