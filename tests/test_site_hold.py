@@ -162,3 +162,20 @@ def test_an_unreadable_agreement_json_is_a_problem_of_the_run_not_an_error(tmp_p
     assert any(p.startswith("agreement.json unreadable") for p in run.problems)
     page = (site.path.parent / run.page).read_text()
     assert 'id="hold"' in page and "No readable agreement.json" in page
+
+
+def test_hold_pages_fit_1400_px_in_headless_chromium(tmp_path):
+    """The index (the leaderboard with its holds column) and the run page with the hold section open
+    without errors, broken images or tables wider than a 1,400 px window."""
+    from test_site import _browser_or_skip
+
+    _browser_or_skip()
+    from graspbench.site_check import check_pages
+
+    write_runs(tmp_path / "results")
+    site = build_site(tmp_path / "results", tmp_path / "site")
+    run = next(r for r in site.runs if r.method == "dcnn")
+    index, page = check_pages([site.path, site.path.parent / run.page], screenshot_dir=tmp_path / "shots")
+    assert index.ok, index.problems
+    assert page.ok, page.problems
+    assert page.images >= 2  # the bar charts and the ROC picture
