@@ -723,7 +723,7 @@ def _hold_section(run: Run, images: dict[str, Any]) -> list[str]:
                     "analytic score is not available for this run.</p>")
         return body
     b = a.get("bootstrap") or {}
-    body.append(f'<p class="note">{_e(rate)}Each grasp of the run executed and hold-tested in MuJoCo (loads k·m·g '
+    body.append(f'<p class="note">{_e(rate)}Every valid executed grasp of the run is hold-tested in MuJoCo (loads k·m·g '
                 "along ±x, ±y, ±z; docs/physics.md): " + _e(f"{_t(a.get('used'))} grasps with a simulation that ran "
                 f"({_t(a.get('held'))} held; {_t(a.get('diverged'))} diverged, left out) of {_t(a.get('samples'))} "
                 f"samples, hand {_t(a.get('hand'))}, headline protocol {_t(a.get('headline_protocol'))}. ROC AUC: the "

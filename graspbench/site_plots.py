@@ -246,4 +246,4 @@ def draw_roc(inputs: dict[str, Any], out: Path) -> Path:
     sub = (f"{inputs['used']} hold-tested grasps, {inputs['held']} held" if inputs.get("used") is not None else "")
     ax.set_title(inputs["title"] + (f"\n{sub}" if sub else ""), fontsize=9)
     ax.legend(loc="center left", bbox_to_anchor=(1.02, 0.5), fontsize=8, frameon=False)
-    return save_figure(fig, out, dpi=80, bbox_inches="tight")  # the legend beside the axes is inside the picture
+    return save_figure(fig, out, dpi=100, bbox_inches="tight")  # the legend beside the axes is inside the picture
