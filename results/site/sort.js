@@ -1,8 +1,11 @@
 // Click a column header of a table.sortable to sort its rows (again: reverse). Cells sort by their
-// data-v attribute (a number; "" = no value, always last), else by their text.
+// data-v attribute (a number; "" = no value, always last), else by their text. A header's column is its
+// data-col attribute (two header rows: group headers span several columns and do not sort), else its index.
 document.querySelectorAll("table.sortable").forEach(function (table) {
-  var heads = table.tHead.rows[0].cells;
-  Array.prototype.forEach.call(heads, function (th, col) {
+  var heads = table.tHead.querySelectorAll("th");
+  Array.prototype.forEach.call(heads, function (th) {
+    if (th.colSpan > 1) { return; }
+    var col = th.hasAttribute("data-col") ? parseInt(th.getAttribute("data-col"), 10) : th.cellIndex;
     th.addEventListener("click", function () {
       var asc = th.getAttribute("aria-sort") !== "ascending";
       Array.prototype.forEach.call(heads, function (h) { h.removeAttribute("aria-sort"); });
