@@ -313,7 +313,7 @@ def mh() -> Config:
                                     head="multi", hypotheses=8,
                                     label_offset=(0.0, 0.0, 0.42, 0.0, -0.3490658503988659, 0.0)),
                   loss=LossConfig(variant="geodesic", targets=8),
-                  train=TrainConfig(batch_size=64, num_steps=9000, num_epochs=0, learning_rate=1e-3,
+                  train=TrainConfig(batch_size=64, num_steps=4000, num_epochs=0, learning_rate=1e-3,
                                     lr_schedule="warmup_cosine", warmup_steps=300, lr_final_fraction=0.02,
                                     grad_clip_norm=5.0, val_every_steps=1000, val_max_batches=100,
                                     checkpoint_every_steps=500,

@@ -3,8 +3,8 @@
 executed candidate holds under the headline measure (force closure of displaced copies, colliding
 copies as failures; `graspbench.scorer_dataset`).
 
-    conv 3×3/32 ─ ReLU ─ max-pool 2 ─ conv 3×3/64 ─ ReLU ─ max-pool 2 ─ conv 3×3/64 ─ ReLU
-      ─ dense 128 ─ ReLU ─ dense 1 (logit)
+    conv 3×3/16 ─ ReLU ─ max-pool 2 ─ conv 3×3/32 ─ ReLU ─ max-pool 2 ─ conv 3×3/32 ─ ReLU
+      ─ dense 64 ─ ReLU ─ dense 1 (logit)
 
 Loss: binary cross-entropy against the copies' force-closure rate (a soft label in [0, 1]). Training:
 Adam with cosine decay, `ScorerConfig` (every constant, the seed included), validation on held-out
@@ -37,8 +37,8 @@ STATE_FILE = "train_state.msgpack"
 @dataclass(frozen=True)
 class ScorerConfig:
     grid: int = 24
-    conv: tuple[int, ...] = (32, 64, 64)
-    dense: int = 128
+    conv: tuple[int, ...] = (16, 32, 32)  # the shipped table1-score (32/64/64, dense 128: 58.5 % vs 62.1 % val)
+    dense: int = 64
     seed: int = 0
     batch_size: int = 128
     epochs: int = 12
