@@ -149,6 +149,9 @@ def test_task_schema_checks_evaluation_hold():
 def test_hand_gains_from_hand_toml_or_defaults_said_once(tmp_path):
     folder = tmp_path / "parallel_gripper"
     shutil.copytree(load_hand("parallel_gripper").folder, folder)
+    manifest = folder / "hand.toml"
+    text = manifest.read_text()
+    manifest.write_text(text[:text.index("[hold]")])  # the shipped table removed: a hand without one
     hand = load_hand(folder)
     from graspbench.physics import hold
 
@@ -158,7 +161,6 @@ def test_hand_gains_from_hand_toml_or_defaults_said_once(tmp_path):
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         hand_hold_gains(hand)  # said once
-    manifest = folder / "hand.toml"
     manifest.write_text(manifest.read_text() + "\n[hold]\nkp_slide = 500.0\nforce_slide = 10.0\n")
     g = hand_hold_gains(load_hand(folder))
     assert (g.kp_slide, g.force_slide, g.kp_hinge) == (500.0, 10.0, HandHoldGains().kp_hinge)
@@ -166,3 +168,20 @@ def test_hand_gains_from_hand_toml_or_defaults_said_once(tmp_path):
     manifest.write_text(manifest.read_text() + "kp_slid = 1.0\n")
     with pytest.raises(HoldError, match="hand.toml \\[hold\\].*'kp_slid'"):
         hand_hold_gains(load_hand(folder))
+
+
+@pytest.mark.parametrize("name", ["shadow_hand_right", "leap_hand_right", "robotiq_2f85", "parallel_gripper"])
+def test_shipped_hands_state_their_servos_and_stay_stable(name):
+    """Every shipped hand but ARMAR-III (the documented defaults are its) states its servos in
+    hand.toml [hold] (no warning); a power grasp of a small box with them runs without divergence and
+    keeps the object's kinetic energy that of cm/s motion."""
+    hand = load_hand(name)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        g = hand_hold_gains(hand)
+    assert g.source == "hand.toml [hold]" and g != replace(HandHoldGains(), source=g.source)
+    hand, obj, scene, T, closing = power_grasp(name, "box", [0.02, 0.02, 0.02])
+    tester = HoldTester(hand, obj, HoldConfig(), kinematic=scene)
+    assert tester.gains == g
+    r = tester.test(T, closing.q)
+    assert r.failure == "" and r.max_kinetic_energy < 0.5 * tester.mass * 0.5 ** 2
