@@ -12,6 +12,11 @@ grasp: `evaluate_robustness` (the simox protocol, `--robustness` perturbations) 
 grasps on the box that touch it, engine vs naive, same run.
 
     python benchmarks/bench_closing.py [--poses 200] [--seed 0] [--no-mug] [--hands NAME ...] [--robustness 100]
+                                       [--no-write]
+
+`--no-write` prints the tables without writing closing.json (reduced runs while developing). Per
+object it also prints the engine's counters per closing (`ClosingEngine.last_stats`): steps, checked
+steps, pair visits, exact pair evaluations, mj_geomDistance calls and collider calls in checks.
 """
 
 from __future__ import annotations
@@ -65,6 +70,7 @@ def main() -> None:
     ap.add_argument("--no-mug", action="store_true", help="skip the YCB mug (needs its convex decomposition)")
     ap.add_argument("--hands", nargs="*", default=None, help="hands to run (default: every shipped hand)")
     ap.add_argument("--robustness", type=int, default=100, help="perturbations per grasp of the evaluation timing")
+    ap.add_argument("--no-write", action="store_true", help="do not write results/benchmarks/closing.json")
     args = ap.parse_args()
     names = args.hands or list_hands()
     names = sorted(names, key=lambda n: (n != "armar3_right", n))
@@ -84,8 +90,9 @@ def main() -> None:
         print(f"{name:<20}{e['naive_ms']:>9.2f}{e['engine_single_ms']:>9.3f}{e['engine_batch_ms']:>9.3f}"
               f"{e['naive_ms'] / e['engine_single_ms']:>8.1f}x{e['naive_ms'] / e['engine_batch_ms']:>7.1f}x"
               f"{ev['naive_ms_per_grasp']:>21.1f}{ev['engine_ms_per_grasp']:>10.1f}")
-    path = atomic_write_json(paths.results_dir() / "benchmarks" / "closing.json", out)
-    print(f"wrote {path}")
+    if not args.no_write:
+        path = atomic_write_json(paths.results_dir() / "benchmarks" / "closing.json", out)
+        print(f"wrote {path}")
 
 
 def bench_evaluation(hand, args) -> dict:
@@ -145,6 +152,7 @@ def bench_hand(hand, objs, args) -> dict:
         t0 = time.perf_counter()
         batch = engine.close(poses)
         t_batch = (time.perf_counter() - t0) / len(poses)
+        st = engine.last_stats.mean(axis=0)
         batch_results = [engine.result(batch, i) for i in range(len(poses))]
         agree = [_agreement(a, b) for a, b in zip(res["engine"][1], res["naive"][1])]
         agree_b = [_agreement(a, b) for a, b in zip(batch_results, res["naive"][1])]
@@ -159,7 +167,10 @@ def bench_hand(hand, objs, args) -> dict:
                  "naive_collision_checks": checks_naive,
                  "engine_mujoco_queries": float(batch.queries.mean()),
                  "object_geoms": int(len(scene.object_geoms)),
-                 "mean_contacts": float(np.mean([len(r.contacts) for r in res["naive"][1]]))}
+                 "mean_contacts": float(np.mean([len(r.contacts) for r in res["naive"][1]])),
+                 "engine_counters_per_closing": {"steps": float(st[6]), "checked_steps": float(st[7]),
+                                                 "pair_visits": float(st[8]), "pair_evaluations": float(st[5]),
+                                                 "distance_calls": float(st[3]), "collider_calls": float(st[4])}}
         out["objects"][name] = entry
         rows.append((name, entry))
     for key in ("naive_ms", "engine_single_ms", "engine_batch_ms"):
@@ -170,10 +181,14 @@ def bench_hand(hand, objs, args) -> dict:
     print(f"{'object':<24}{'naive ms':>9}{'single ms':>10}{'batch ms':>9}{'x single':>9}{'x batch':>8}"
           f"{'identical':>10}{'max dp':>8}{'max dn':>9}{'checks/queries':>16}")
     for name, e in rows:
+        c = e["engine_counters_per_closing"]
         print(f"{name:<24}{e['naive_ms']:>9.2f}{e['engine_single_ms']:>10.3f}{e['engine_batch_ms']:>9.3f}"
               f"{e['speedup_single']:>8.1f}x{e['speedup_batch']:>7.1f}x"
               f"{min(e['identical_single'], e['identical_batch']) * 100:>9.1f}%{e['max_point_diff_m']:>8.0e}"
               f"{e['max_normal_diff']:>9.0e}{e['naive_collision_checks']:>9.0f}/{e['engine_mujoco_queries']:<6.0f}")
+        print(f"{'':<24}per closing: {c['steps']:.0f} steps, {c['checked_steps']:.0f} checked, {c['pair_visits']:.0f} "
+              f"pair visits, {c['pair_evaluations']:.0f} evaluations, {c['distance_calls']:.0f} distances, "
+              f"{c['collider_calls']:.0f} colliders")
     return out
 
 

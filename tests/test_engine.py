@@ -349,3 +349,21 @@ def test_exact_support_of_round_geoms_bounds_their_surface():
             assert exact >= sampled, (g, n)
             assert exact - sampled <= 1e-3 * scale, (g, n, exact - sampled)  # the sampling: 20,000 directions
             assert _support(0, sep, 0, ptr, box, gxpos, gxmat) >= exact - 1e-12
+
+
+@pytest.mark.parametrize("hand_name", HANDS)
+def test_root_poses_equal_the_reference(hand_name):
+    """The batch `root_poses` (one matmul over the stack, one `invert`) gives the very numbers of the
+    per-pose `HandScene.root_qpos` (the reference's `set_gcp_pose`), bit for bit, on random poses,
+    including rotations whose quaternion `mju_mat2Quat` returns with w < 0 (the sign rule)."""
+    from scipy.spatial.transform import Rotation
+
+    scene = HandScene(load_hand(hand_name), primitive_object("sphere", [0.035]))
+    eng = ClosingEngine.of(scene)
+    rng = np.random.default_rng(41)
+    T = np.tile(np.eye(4), (500, 1, 1))
+    T[:, :3, :3] = Rotation.random(500, random_state=42).as_matrix()
+    T[:5, :3, :3] = np.diag([1.0, -1.0, -1.0])  # a half turn: w = 0, the sign rule's edge
+    T[:, :3, 3] = rng.normal(0.0, 0.2, (500, 3))
+    np.testing.assert_array_equal(eng.root_poses(T), eng.root_poses_reference(T))
+    np.testing.assert_array_equal(eng.root_poses(T[0]), eng.root_poses_reference(T[0]))

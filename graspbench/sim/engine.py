@@ -153,7 +153,7 @@ def collider_order(m: mujoco.MjModel, g: int, h: int) -> tuple[int, int]:
 class ClosingEngine:
     """The compiled closing of one scene's hand (build once per scene: `ClosingEngine.of(scene)`).
 
-    `last_stats`: `(N, 8)` int64 counters of the last `close` call, for benchmarks (see
+    `last_stats`: `(N, 16)` int64 counters of the last `close` call, for benchmarks (see
     `graspbench.sim.kernel.close_batch`)."""
 
     def __init__(self, scene: HandScene):
@@ -427,8 +427,26 @@ class ClosingEngine:
 
     # ------------------------------------------------------------------ the contract
     def root_poses(self, T_obj_gcp) -> np.ndarray:
-        """`(N, 4, 4)` GCP poses (object frame) → `(N, 7)` free-joint qpos of the hand, computed as
-        `HandScene.set_gcp_pose` does (so the reference sees the very same numbers)."""
+        """`(N, 4, 4)` GCP poses (object frame) → `(N, 7)` free-joint qpos of the hand (m, quaternion
+        wxyz), the very numbers `HandScene.root_qpos` (so `set_gcp_pose`) gives the reference: the same
+        `invert` (once per call instead of once per pose), the same matrix product (numpy's matmul
+        loop over the stack calls the routine of one 4×4 product) and the same `mju_mat2Quat` with
+        its sign rule. `root_poses_reference` is the plain per-pose loop; the tests compare the two."""
+        from graspbench.transforms import invert
+
+        T = np.asarray(T_obj_gcp, dtype=np.float64).reshape(-1, 4, 4)
+        W = np.matmul(T, invert(self.scene._site_in_frame[self.scene.hand.gcp_site]))
+        out = np.empty((len(T), 7))
+        out[:, :3] = W[:, :3, 3]
+        rot = np.ascontiguousarray(W[:, :3, :3]).reshape(-1, 9)
+        quat = np.empty(4)
+        for n in range(len(T)):
+            mujoco.mju_mat2Quat(quat, rot[n])
+            out[n, 3:] = quat if quat[0] >= 0 else -quat
+        return out
+
+    def root_poses_reference(self, T_obj_gcp) -> np.ndarray:
+        """`root_poses` one pose at a time through `HandScene.root_qpos` (the reference)."""
         T = np.asarray(T_obj_gcp, dtype=np.float64).reshape(-1, 4, 4)
         return np.array([self.scene.root_qpos(t) for t in T]).reshape(-1, 7)
 
@@ -451,7 +469,7 @@ class ClosingEngine:
             contact_normal=np.zeros((N, nL, 3)), contact_distance=np.full((N, nL), np.inf),
             iterations=np.zeros(N, np.int64), rounds=np.zeros(N, np.int64), queries=np.zeros(N, np.int64))
         need_py = np.zeros(N, bool)
-        stats = np.zeros((N, 8), np.int64)
+        stats = np.zeros((N, 16), np.int64)
         close_batch(self.fn, m._address, d._address, d.qpos, d.xpos, d.xquat, d.xmat, d.geom_xpos, d.geom_xmat,
                     self.geom_rbound, self.geom_aabb, int(scene.root_qadr), roots, q0, self.qadr, self.lo, self.hi, self.step,
                     self.actor_j, self.fk_body, self.body_parent, self.body_pos, self.body_quat, self.body_jnt,

@@ -62,7 +62,7 @@ _NEVER = -(1 << 60)
 _FOREVER = 1 << 40
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _mat_from_quat(w, x, y, z, out, o):
     out[o + 0] = w * w + x * x - y * y - z * z
     out[o + 1] = 2.0 * (x * y - w * z)
@@ -83,7 +83,7 @@ def _qmul(a0, a1, a2, a3, b0, b1, b2, b3):
             a0 * b3 + a1 * b2 - a2 * b1 + a3 * b0)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _fk(fk_body, fk_dirty, body_parent, body_pos, body_quat, body_jnt, jnt_type, jnt_axis, jnt_pos, jnt_qadr,
         qpos0, body_geom, geom_pos, geom_quat, qpos, xpos, xquat, xmat, gxpos, gxmat, R):
     """Forward kinematics of the dirty bodies of `fk_body` (ascending ids: parents first), written
@@ -138,7 +138,7 @@ def _fk(fk_body, fk_dirty, body_parent, body_pos, body_quat, body_jnt, jnt_type,
                 gxmat[g, t] = R[9 + t]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _moved(g, ref_pose, p, o, geom_vert_ptr, geom_vert, gxpos, gxmat):
     """How far (m) any point of geom `g` moved from its pose stored at `ref_pose[p, o:o+12]` to its
     current pose: the largest displacement of the vertices of its local hull (`geom_vert`, geom frame)."""
@@ -157,7 +157,7 @@ def _moved(g, ref_pose, p, o, geom_vert_ptr, geom_vert, gxpos, gxmat):
     return math.sqrt(best) * (1.0 + 1e-12) + 1e-15
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _obb_gap(g, h, gxpos, gxmat, aabb):
     """A lower bound (m) on the distance between geoms `g` and `h`: the largest separation of their
     oriented bounding boxes (MuJoCo's `geom_aabb`, geom frame) over the 15 axes of the separating
@@ -216,7 +216,7 @@ def _edge_gap(proj, ra, rb, cij):
     return (abs(proj) - ra - rb) / math.sqrt(s2)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _support(g, sep, p, geom_vert_ptr, geom_vert, gxpos, gxmat):
     """max over the points of geom `g` (current pose) of n.x, n = sep[p, :3] (world frame, m)."""
     n0, n1, n2 = sep[p, 0], sep[p, 1], sep[p, 2]
@@ -232,7 +232,7 @@ def _support(g, sep, p, geom_vert_ptr, geom_vert, gxpos, gxmat):
     return best + n0 * gxpos[g, 0] + n1 * gxpos[g, 1] + n2 * gxpos[g, 2] + 1e-12
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _support_exact(g, sep, p, geom_kind, geom_size, geom_vert_ptr, geom_vert, gxpos, gxmat):
     """`_support` with the exact support function of a sphere, capsule, cylinder or ellipsoid
     (`geom_kind[g]` its MuJoCo type; other geoms: their hull points, exact for boxes and meshes), so
@@ -257,7 +257,7 @@ def _support_exact(g, sep, p, geom_kind, geom_size, geom_vert_ptr, geom_vert, gx
     return ext * (1.0 + 1e-12) + n0 * gxpos[g, 0] + n1 * gxpos[g, 1] + n2 * gxpos[g, 2] + 1e-12
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _support_neg(h, sep, p, geom_vert_ptr, geom_vert, gxpos, gxmat):
     """max over the points of geom `h` of -n.y, n = sep[p, :3]: so h lies in {y: n.y >= -result}."""
     sep[p, 0], sep[p, 1], sep[p, 2] = -sep[p, 0], -sep[p, 1], -sep[p, 2]
@@ -266,7 +266,7 @@ def _support_neg(h, sep, p, geom_vert_ptr, geom_vert, gxpos, gxmat):
     return r
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _group_gap(bg, bh, group_f, G, xpos, xmat):
     """A lower bound (m) on the distance between any geom of group `G` on body `bg` and any on `bh`:
     the gap between the two spheres of `group_f[G]` (centres in the bodies' frames) at the bodies'
@@ -282,7 +282,7 @@ def _group_gap(bg, bh, group_f, G, xpos, xmat):
     return math.sqrt(dx * dx + dy * dy + dz * dz) - group_f[G, 3] - group_f[G, 7] - 1e-12
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _cache_find(p, q, pair_kidx, cache_q, used):
     """The entry of pair `p`'s answer cache taken at exactly the current values of the pair's joints
     (`q[pair_kidx[p]]`), or -1."""
@@ -419,9 +419,12 @@ def close_batch(fn, M, D, qpos, xpos, xquat, xmat, gxpos, gxmat, geom_rbound, ge
     init_link (N, n_hand_links) bool; hit_out (N, n_links) bool: links whose last step hit the object
     (the contacts' links); touch (N, n_links) bool: a contact was found within contact_distance, cpoint/cnormal (N, n_links, 3) object frame,
     cdist (N, n_links) m; need_py (N,) bool: a touching contact to be computed by the reference;
-    stats (N, 8) int64: iterations, rounds, MuJoCo queries (distances and colliders), of them
+    stats (N, 16) int64: iterations, rounds, MuJoCo queries (distances and colliders), of them
     distances during checks, colliders during checks; pair evaluations (sphere test or better);
-    steps; steps checked (not skipped by the clear window)."""
+    steps; steps checked (not skipped by the clear window); pair visits in checks, of them skipped as
+    certainly clear (`pair_until`); group visits, of them skipped (`grp_until`); answers from the last
+    exact one at the same joints; answers by the joint-charge bound alone; motion (`_moved`) bounds
+    evaluated; one unused column."""
     N = roots.shape[0]
     nJ = q0.shape[0]
     nA = actor_j.shape[0]
@@ -468,6 +471,7 @@ def close_batch(fn, M, D, qpos, xpos, xquat, xmat, gxpos, gxmat, geom_rbound, ge
         call_model_data(kin, M, D)
         exact = True  # MuJoCo's poses are those of mj_kinematics at the current joints
         fk_dirty[:] = False
+        fk_any = False
         queries = 0
         if check_initial:
             anyhit = False
@@ -529,6 +533,7 @@ def close_batch(fn, M, D, qpos, xpos, xquat, xmat, gxpos, gxmat, geom_rbound, ge
                         exact = False
                         for t in range(joint_fk_ptr[j], joint_fk_ptr[j + 1]):
                             fk_dirty[joint_fk[t]] = True
+                        fk_any = True
                         hit = False
                         stats[n, 6] += 1
                         if tick > free_until[a]:
@@ -547,12 +552,15 @@ def close_batch(fn, M, D, qpos, xpos, xquat, xmat, gxpos, gxmat, geom_rbound, ge
                                     # ---- a group of pairs (two bodies): apart spheres around their
                                     # geoms bound the distance of each of its pairs from below
                                     G += 1
+                                    stats[n, 10] += 1
                                     if grp_until[G - 1] >= tick:
+                                        stats[n, 11] += 1
                                         if grp_until[G - 1] - tick < window:
                                             window = grp_until[G - 1] - tick
                                         p = group_i[G - 1, 1] - 1  # past the group
                                         continue
-                                    if not exact:
+                                    if fk_any:
+                                        fk_any = False
                                         _fk(fk_body, fk_dirty, body_parent, body_pos, body_quat, body_jnt,
                                             jnt_type, jnt_axis, jnt_pos, jnt_qadr, qpos0, body_geom, geom_pos,
                                             geom_quat, qpos, xpos, xquat, xmat, gxpos, gxmat, R)
@@ -568,7 +576,9 @@ def close_batch(fn, M, D, qpos, xpos, xquat, xmat, gxpos, gxmat, geom_rbound, ge
                                             window = free
                                         p = group_i[G - 1, 1] - 1  # past the group
                                         continue
+                                stats[n, 8] += 1
                                 if pair_until[p] >= tick:  # certainly clear until then (see below)
+                                    stats[n, 9] += 1
                                     if pair_until[p] - tick < window:
                                         window = pair_until[p] - tick
                                     continue
@@ -583,6 +593,7 @@ def close_batch(fn, M, D, qpos, xpos, xquat, xmat, gxpos, gxmat, geom_rbound, ge
                                             break
                                 lb = dref[p]
                                 if same:
+                                    stats[n, 12] += 1
                                     pen = state[p] == 2
                                 else:
                                     for t in range(K):
@@ -591,14 +602,18 @@ def close_batch(fn, M, D, qpos, xpos, xquat, xmat, gxpos, gxmat, geom_rbound, ge
                                             break
                                         lb -= abs(q[k] - ref[p, t]) * pair_kch[p, t]
                                     pen = False
-                                    if state[p] == 0 or lb <= CLEAR:
-                                        if not exact:
+                                    if state[p] != 0 and lb > CLEAR:
+                                        stats[n, 13] += 1
+                                    else:
+                                        if fk_any:
+                                            fk_any = False
                                             _fk(fk_body, fk_dirty, body_parent, body_pos, body_quat, body_jnt,
                                                 jnt_type, jnt_axis, jnt_pos, jnt_qadr, qpos0, body_geom, geom_pos,
                                                 geom_quat, qpos, xpos, xquat, xmat, gxpos, gxmat, R)
                                         g, h = pair_i[p, 0], pair_i[p, 1]
                                         fresh = True
                                         if state[p] == 1:
+                                            stats[n, 14] += 1
                                             # the last exact distance less how far the geoms' points moved since
                                             lb = dref[p] - _moved(g, ref_pose, p, 0, geom_vert_ptr, geom_vert, gxpos, gxmat)
                                             if pair_i[p, 6]:
@@ -671,6 +686,7 @@ def close_batch(fn, M, D, qpos, xpos, xquat, xmat, gxpos, gxmat, geom_rbound, ge
                                                             call_model_data(kin, M, D)
                                                             exact = True
                                                             fk_dirty[:] = False
+                                                            fk_any = False
                                                         queries += 1
                                                         stats[n, 4] += 1
                                                         pen = _mujoco_filters_pass(
@@ -744,6 +760,7 @@ def close_batch(fn, M, D, qpos, xpos, xquat, xmat, gxpos, gxmat, geom_rbound, ge
                             exact = False
                             for t in range(joint_fk_ptr[j], joint_fk_ptr[j + 1]):
                                 fk_dirty[joint_fk[t]] = True
+                            fk_any = True
                         else:
                             moved = True
                     if not moved:
@@ -758,6 +775,7 @@ def close_batch(fn, M, D, qpos, xpos, xquat, xmat, gxpos, gxmat, geom_rbound, ge
         call_model_data(kin, M, D)
         exact = True
         fk_dirty[:] = False
+        fk_any = False
         for L in range(nL):
             if not hit_link[L]:
                 continue
