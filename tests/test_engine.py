@@ -367,3 +367,21 @@ def test_root_poses_equal_the_reference(hand_name):
     T[:, :3, 3] = rng.normal(0.0, 0.2, (500, 3))
     np.testing.assert_array_equal(eng.root_poses(T), eng.root_poses_reference(T))
     np.testing.assert_array_equal(eng.root_poses(T[0]), eng.root_poses_reference(T[0]))
+
+
+def test_kernel_counters_are_consistent_and_deterministic():
+    """`ClosingEngine.last_stats` (the benchmark's counters per closing): each subset count is within
+    its set, and closing the same poses again gives the same counters and the same answers."""
+    scene = HandScene(load_hand("armar3_right"), convex_parts_object("hammer", OBJECTS["hammer"]))
+    poses = _approaches(scene, OBJECTS["hammer"], 6, seed=5)
+    eng = ClosingEngine.of(scene)
+    first = eng.close(poses)
+    s = eng.last_stats.copy()
+    assert s.shape == (len(poses), 16)
+    assert (s[:, 3] + s[:, 4] <= s[:, 2]).all()  # distances and colliders in checks, of all queries
+    assert (s[:, 7] <= s[:, 6]).all() and (s[:, 9] <= s[:, 8]).all() and (s[:, 11] <= s[:, 10]).all()
+    assert (s[:, 12] + s[:, 13] <= s[:, 8] - s[:, 9]).all()  # answered without poses, of the visits
+    again = eng.close(poses)
+    np.testing.assert_array_equal(eng.last_stats, s)
+    for field in ("q", "hit", "touching", "contact_point", "contact_distance"):
+        np.testing.assert_array_equal(getattr(again, field), getattr(first, field))
