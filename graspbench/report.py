@@ -406,6 +406,19 @@ def _protocol_values_md(meta: dict, names: list[str]) -> list[str]:
     return [_md_table(["field"] + cols, rows)]
 
 
+def is_beside_paper(meta: dict) -> bool:
+    """Whether a run's table is set beside the paper's numbers: ARMAR-III on one of the paper's tasks."""
+    return meta.get("hand", PAPER_HAND) == PAPER_HAND and str(meta.get("task", PAPER_TASKS[0])) in PAPER_TASKS
+
+
+def shown_title(title: str, meta: dict) -> str:
+    """`title` as the table files show it: a run that is not beside the paper (another hand or task)
+    is not headed "Table I" (its results would mislead beside the paper's), in table1.md and table1.json alike."""
+    if not is_beside_paper(meta) and title.startswith("Table I"):
+        return "Results" + title[len("Table I"):]
+    return title
+
+
 def markdown(table: dict, *, title: str, meta: dict) -> str:
     """Table I as Markdown: the protocols side by side (means), the headline protocol's per-object table
     beside the paper, one per-object table per other protocol, the CIs, the protocols' values and the
@@ -414,13 +427,10 @@ def markdown(table: dict, *, title: str, meta: dict) -> str:
     paper = table.get("paper", {})
     # The paper's numbers are the ARMAR-III hand's on the paper's tasks: beside another hand's or task's
     # results they would mislead (and such a table is not headed "Table I").
-    paper_hand = meta.get("hand", PAPER_HAND) == PAPER_HAND
-    paper_task = str(meta.get("task", PAPER_TASKS[0])) in PAPER_TASKS
-    beside_paper = paper_hand and paper_task
+    beside_paper = is_beside_paper(meta)
+    title = shown_title(title, meta)
     if not beside_paper:
         paper = {}
-        if title.startswith("Table I"):
-            title = "Results" + title[len("Table I"):]
     p_obj, p_mean = paper.get("objects", {}), paper.get("mean", {})
     n_pert = meta.get("perturbations", "N")
     names = table_protocols(table, meta)
@@ -512,7 +522,7 @@ def markdown(table: dict, *, title: str, meta: dict) -> str:
         *([FC_FOOTNOTE, ""] if beside_paper else []),
         *(_agreement_md(table) if beside_paper else [
             f"The paper's values (ARMAR-III on {', '.join(PAPER_TASKS)}) are not shown: this run's "
-            + (f"hand is `{meta.get('hand')}`." if not paper_hand else f"task is `{meta.get('task')}`."), ""]),
+            + (f"hand is `{meta.get('hand')}`." if meta.get('hand', PAPER_HAND) != PAPER_HAND else f"task is `{meta.get('task')}`."), ""]),
         f"## Table I — protocol `{head}`" if beside_paper else f"## Per-object results — protocol `{head}`",
         "",
         _md_table(header, rows),
@@ -633,6 +643,7 @@ def write_table(folder: Path, table: dict, *, title: str, meta: dict) -> dict[st
     from graspbench.io import atomic_write_json, atomic_write_text
 
     folder = Path(folder)
+    title = shown_title(title, meta)
     return {
         "json": atomic_write_json(folder / "table1.json", {"title": title, "meta": meta, "table": table,
                                                             "csv": csv_notes(table)}),

@@ -377,3 +377,11 @@ def test_another_task_or_hand_is_not_headed_table_i(tmp_path):
     assert "(–)" not in md and "(100%)" not in md and "(paper)" not in md
     paper = markdown(t, title="Table I — task `table1-quick`", meta={"task": "table1-quick", "hand": "armar3_right"})
     assert "## Table I — protocol `simox`" in paper and "(100%)" in paper
+    # table1.json carries the same title as the Markdown (another hand on a paper task: not "Table I")
+    from graspbench.report import read_table, write_table
+
+    meta = {"task": "table1-quick@shadow_hand_right", "hand": "shadow_hand_right", "method": "dcnn"}
+    write_table(tmp_path / "other", t, title="Table I — task `table1-quick@shadow_hand_right`", meta=meta)
+    assert read_table(tmp_path / "other" / "table1.json")["title"].startswith("Results — task")
+    write_table(tmp_path / "paper", t, title="Table I — task `table1-quick`", meta={"task": "table1-quick"})
+    assert read_table(tmp_path / "paper" / "table1.json")["title"].startswith("Table I — task")
