@@ -38,3 +38,39 @@ def private_environment(mp, factory, **folders):
     for key, path in out.items():
         mp.setenv(f"GRASPBENCH_{key.upper()}", str(path))
     return out
+
+
+#: The one object of the small run tests: a 60 mm procedural ball.
+BALL = {"ball": ("sphere", "radius = 0.03")}
+
+
+def tiny_task(evaluation: dict, *, dataset: dict | None = None, planner: dict | None = None,
+              name: str = "tiny") -> str:
+    """The TOML text of the small ARMAR-III task the run tests use: the ball for training and
+    evaluation, the paper's 200×200 camera at 55°, and the given [evaluation] (and optional [dataset],
+    [planner]) keys, in that order."""
+    def table(title: str, values: dict | None) -> str:
+        if not values:
+            return ""
+        lines = [f"[{title}]"] + [f'{k} = "{v}"' if isinstance(v, str) else f"{k} = {v!r}" for k, v in values.items()]
+        return "\n".join(lines) + "\n"
+
+    return (f'name = "{name}"\nhand = "armar3_right"\n[objects]\ntrain = ["ball"]\neval = ["ball"]\n'
+            "[camera]\nwidth = 200\nheight = 200\nfovy_deg = 55.0\n"
+            + table("dataset", dataset) + table("planner", planner) + table("evaluation", evaluation))
+
+
+def tiny_world(factory, task_toml: str, objects=BALL, name: str = "tiny"):
+    """Private folders for a test module (`factory`: tmp_path_factory): assets with `objects`, a tasks
+    folder holding `task_toml` as <name>.toml, fresh data, results and cache. Returns (the
+    pytest.MonkeyPatch that set them — undo it when the module is done —, the folders)."""
+    import pytest
+
+    root = factory.mktemp("assets")
+    make_private_assets(root, objects)
+    tasks = factory.mktemp("tasks")
+    (tasks / f"{name}.toml").write_text(task_toml)
+    mp = pytest.MonkeyPatch()
+    dirs = private_environment(mp, factory, assets=root, tasks=tasks, data=factory.mktemp("data"),
+                               results=factory.mktemp("results"))
+    return mp, dirs

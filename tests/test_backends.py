@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import make_private_assets, private_environment
+from conftest import tiny_task, tiny_world
 
 ray = pytest.importorskip("ray")
 
@@ -39,41 +39,16 @@ from graspbench.tasks import load_task, planner_config  # noqa: E402
 from graspbench.workunits import BackendError, RayBackend, make_backend  # noqa: E402
 
 HAND = "armar3_right"
-OBJECTS = {"ball": ("sphere", "radius = 0.03")}
-TASK = """name = "tiny"
-hand = "armar3_right"
-[objects]
-train = ["ball"]
-eval = ["ball"]
-[camera]
-width = 200
-height = 200
-fovy_deg = 55.0
-[dataset]
-samples_per_object = 4
-shard_size = 2
-[planner]
-seed = 0
-grasps = 8
-[evaluation]
-samples_per_object = 2
-perturbations = 5
-chunk_size = 1
-bootstrap = 50
-"""
+TASK = tiny_task({"samples_per_object": 2, "perturbations": 5, "chunk_size": 1, "bootstrap": 50},
+                 dataset={"samples_per_object": 4, "shard_size": 2}, planner={"seed": 0, "grasps": 8})
 
 
 @pytest.fixture(scope="module", autouse=True)
 def env(tmp_path_factory):
     """Private assets, task, cache, data (the ball's grasp database, planned in this process)."""
-    root = tmp_path_factory.mktemp("assets")
-    make_private_assets(root, OBJECTS)
-    tasks = tmp_path_factory.mktemp("tasks")
-    (tasks / "tiny.toml").write_text(TASK)
-    data = tmp_path_factory.mktemp("data")
-    mp = pytest.MonkeyPatch()
-    private_environment(mp, tmp_path_factory, assets=root, tasks=tasks, data=data,
-                        results=tmp_path_factory.mktemp("results"))
+    mp, dirs = tiny_world(tmp_path_factory, TASK)
+    data = dirs["data"]
+    tasks = dirs["tasks"]
     task = load_task("tiny")
     plan_objects(["ball"], hand=HAND, config=planner_config(task.config["planner"]), seed=0, workers=1)
     yield {"data": data, "tasks": tasks}

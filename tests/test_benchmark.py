@@ -12,7 +12,7 @@ import textwrap
 
 import numpy as np
 import pytest
-from conftest import make_private_assets, private_environment
+from conftest import tiny_task, tiny_world
 
 from graspbench.benchmark import EvaluationError, evaluate, results_folder, run_identity, work_dir
 from graspbench.dataset import ObjectGeometry
@@ -23,26 +23,9 @@ from graspbench.methods.registry import MethodError
 from graspbench.tasks import load_task, planner_config
 from graspbench.transforms import make_pose
 
-OBJECTS = {"ball": ("sphere", "radius = 0.03")}
 
-TASK = """name = "tiny"
-hand = "armar3_right"
-[objects]
-train = ["ball"]
-eval = ["ball"]
-[camera]
-width = 200
-height = 200
-fovy_deg = 55.0
-[planner]
-seed = 0
-grasps = 8
-[evaluation]
-samples_per_object = 2
-perturbations = 5
-chunk_size = 1
-bootstrap = 50
-"""
+TASK = tiny_task({"samples_per_object": 2, "perturbations": 5, "chunk_size": 1, "bootstrap": 50},
+                 planner={"seed": 0, "grasps": 8})
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -50,14 +33,9 @@ def env(tmp_path_factory):
     """Private assets, task, cache, data (with the ball's grasp database) and results for the module."""
     from graspbench.planner import plan_objects
 
-    root = tmp_path_factory.mktemp("assets")
-    make_private_assets(root, OBJECTS)
-    tasks = tmp_path_factory.mktemp("tasks")
-    (tasks / "tiny.toml").write_text(TASK)
-    data = tmp_path_factory.mktemp("data")
-    mp = pytest.MonkeyPatch()
-    private_environment(mp, tmp_path_factory, assets=root, tasks=tasks, data=data,
-                        results=tmp_path_factory.mktemp("results"))
+    mp, dirs = tiny_world(tmp_path_factory, TASK)
+    data = dirs["data"]
+    tasks = dirs["tasks"]
     task = load_task("tiny")
     plan_objects(["ball"], hand=task.config["hand"], config=planner_config(task.config["planner"]),
                  seed=task.config["planner"]["seed"], workers=1)

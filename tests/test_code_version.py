@@ -13,7 +13,7 @@ from fnmatch import fnmatch
 from pathlib import Path
 
 import pytest
-from conftest import make_private_assets, private_environment
+from conftest import tiny_task, tiny_world
 
 from graspbench import benchmark, paths
 from graspbench.methods.registry import load_method
@@ -21,19 +21,7 @@ from graspbench.tasks import load_task
 
 PKG = paths.REPO_ROOT / "graspbench"
 DCNN = f"dcnn:{paths.REPO_ROOT / 'assets' / 'models' / 'table1-cpu'}"
-TASK = """name = "tiny"
-hand = "armar3_right"
-[objects]
-train = ["ball"]
-eval = ["ball"]
-[camera]
-width = 200
-height = 200
-fovy_deg = 55.0
-[evaluation]
-samples_per_object = 1
-perturbations = 1
-"""
+TASK = tiny_task({"samples_per_object": 1, "perturbations": 1})
 PROBE = """
 import json, sys
 from graspbench import benchmark
@@ -69,13 +57,7 @@ def _rel(module: str) -> str:
 @pytest.fixture(scope="module")
 def imported(tmp_path_factory):
     """The graspbench modules a fresh process imports to evaluate one sample with each method."""
-    root = tmp_path_factory.mktemp("assets")
-    make_private_assets(root, {"ball": ("sphere", "radius = 0.03")})
-    tasks = tmp_path_factory.mktemp("tasks")
-    (tasks / "tiny.toml").write_text(TASK)
-    mp = pytest.MonkeyPatch()
-    private_environment(mp, tmp_path_factory, assets=root, tasks=tasks, data=tmp_path_factory.mktemp("data"),
-                        results=tmp_path_factory.mktemp("results"))
+    mp, dirs = tiny_world(tmp_path_factory, TASK)
     out = subprocess.run([sys.executable, "-c", PROBE, "centroid", "oracle", DCNN], capture_output=True, text=True,
                          cwd=paths.REPO_ROOT, timeout=600)
     assert out.returncode == 0, out.stderr[-3000:]

@@ -6,7 +6,7 @@ Real planning, rendering and evaluation on a 60 mm ball with a private task, as 
 
 import numpy as np
 import pytest
-from conftest import make_private_assets, private_environment
+from conftest import tiny_task, tiny_world
 
 from graspbench.benchmark import evaluate
 from graspbench.dataset import build_dataset, read_shard
@@ -16,38 +16,13 @@ from graspbench.planner import plan_objects
 from graspbench.tasks import load_task, planner_config
 
 HAND = "armar3_right"
-TASK = """name = "tiny"
-hand = "armar3_right"
-[objects]
-train = ["ball"]
-eval = ["ball"]
-[camera]
-width = 200
-height = 200
-fovy_deg = 55.0
-[dataset]
-samples_per_object = 4
-shard_size = 2
-[planner]
-seed = 0
-grasps = 6
-[evaluation]
-samples_per_object = 2
-perturbations = 3
-chunk_size = 1
-bootstrap = 20
-"""
+TASK = tiny_task({"samples_per_object": 2, "perturbations": 3, "chunk_size": 1, "bootstrap": 20},
+                 dataset={"samples_per_object": 4, "shard_size": 2}, planner={"seed": 0, "grasps": 6})
 
 
 @pytest.fixture(scope="module")
 def task(tmp_path_factory):
-    root = tmp_path_factory.mktemp("assets")
-    make_private_assets(root, {"ball": ("sphere", "radius = 0.03")})
-    tasks = tmp_path_factory.mktemp("tasks")
-    (tasks / "tiny.toml").write_text(TASK)
-    mp = pytest.MonkeyPatch()
-    private_environment(mp, tmp_path_factory, assets=root, tasks=tasks, data=tmp_path_factory.mktemp("data"),
-                        results=tmp_path_factory.mktemp("results"))
+    mp, dirs = tiny_world(tmp_path_factory, TASK)
     yield load_task("tiny")
     mp.undo()
 

@@ -8,39 +8,20 @@ import csv
 import shutil
 
 import pytest
-from conftest import make_private_assets, private_environment
+from conftest import tiny_task, tiny_world
 
 from graspbench.benchmark import evaluate
 from graspbench.cli import main
 from graspbench.tasks import load_task
 from graspbench.verify import ATOL, COPY_TOL, RTOL, _within, read_samples_csv, verify_run
 
-TASK = """name = "tiny"
-hand = "armar3_right"
-[objects]
-train = ["ball"]
-eval = ["ball"]
-[camera]
-width = 200
-height = 200
-fovy_deg = 55.0
-[evaluation]
-samples_per_object = 4
-perturbations = 5
-chunk_size = 2
-bootstrap = 20
-"""
+TASK = tiny_task({"samples_per_object": 4, "perturbations": 5, "chunk_size": 2, "bootstrap": 20})
 
 
 @pytest.fixture(scope="module")
 def run(tmp_path_factory):
-    root = tmp_path_factory.mktemp("assets")
-    make_private_assets(root, {"ball": ("sphere", "radius = 0.03")})
-    tasks = tmp_path_factory.mktemp("tasks")
-    (tasks / "tiny.toml").write_text(TASK)
-    mp = pytest.MonkeyPatch()
-    dirs = private_environment(mp, tmp_path_factory, assets=root, tasks=tasks, data=tmp_path_factory.mktemp("data"),
-                               results=tmp_path_factory.mktemp("results"))
+    mp, dirs = tiny_world(tmp_path_factory, TASK)
+    tasks = dirs["tasks"]
     r = evaluate(load_task("tiny"), "centroid", workers=1)
     rows = read_samples_csv(r.folder / "samples.csv")
     assert len(rows) == 4 and any(x["status"] == "ok" for x in rows)
