@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from graspbench.quality.minnorm import hull_distance_decide
+from graspbench.quality.minnorm import hull_distance_decide, hull_distance_decide_many
 from graspbench.quality import (
     GraspEvaluator,
     ObjectWrenchSpace,
@@ -135,19 +135,29 @@ class GraspScorer:
                                                   self._main.torque_reference, self._main.torque_scale, p.torsion)
                 out[full] = is_force_closure_batch(W, wmask, p.fc_tol)
             return out
-        counts = [len(P) for P in points]
-        if not sum(counts):
+        counts = np.array([len(P) for P in points], dtype=np.int64)
+        if not counts.sum():
             return out
-        W = simox_contact_wrenches(np.concatenate([P for P in points if len(P)]),
-                                   np.concatenate([N for N in normals if len(N)]),
-                                   self._simox_centre, self._simox_extent, None, p.mu, p.cone_edges, p.simox_cone)
-        start = 0
-        for i, c in enumerate(counts):
-            rows = c * p.cone_edges
-            if c:
-                out[i] = simox_force_closure(W[start:start + rows])
-            start += rows
-        return out
+        return self.force_closure_stacked(np.concatenate([P for P in points if len(P)]),
+                                          np.concatenate([N for N in normals if len(N)]), counts)
+
+    def force_closure_stacked(self, P: np.ndarray, N: np.ndarray, counts: np.ndarray) -> np.ndarray:
+        """`force_closure_many` of S contact sets given stacked: `(S,)` bool. `P (K, 3)` points, m,
+        object frame, and `N (K, 3)` unit inward normals, set after set (each in link-name order);
+        `counts (S,)` int, contacts per set (0 allowed; sum K). Simox measure: every set's wrenches in
+        one vectorised call and the decisions by `simox_force_closure_many` (the decisions of
+        `simox_force_closure` one set at a time: tests/test_evaluation.py); no Python object per set."""
+        counts = np.asarray(counts, dtype=np.int64).reshape(-1)
+        p = self.protocol
+        if p.measure != "simox":
+            cuts = np.cumsum(counts)[:-1]
+            return self.force_closure_many(np.split(np.asarray(P).reshape(-1, 3), cuts),
+                                           np.split(np.asarray(N).reshape(-1, 3), cuts))
+        if not counts.sum():
+            return np.zeros(len(counts), dtype=bool)
+        W = simox_contact_wrenches(P, N, self._simox_centre, self._simox_extent, None, p.mu, p.cone_edges,
+                                   p.simox_cone)
+        return simox_force_closure_many(W, counts * p.cone_edges)
 
 
 class ScorerSet:
@@ -225,6 +235,38 @@ def simox_force_closure(W: np.ndarray, slack: float = SIMOX_FC_SLACK) -> bool:
     if decided >= 0:
         return bool(decided)
     return simox_force_closure_nnls(W, slack)
+
+
+def simox_force_closure_many(W: np.ndarray, rows: np.ndarray, slack: float = SIMOX_FC_SLACK) -> np.ndarray:
+    """`simox_force_closure` of S wrench sets stacked: `(S,)` bool, the same decision set by set.
+
+    W: (M, 6) float64 Simox wrenches, set after set; rows: (S,) int, rows per set (0 allowed, sum M).
+    The decision is Simox's: distance(origin, conv(set)) <= `slack`. The reference settles it by the
+    exact interior test, certified Gilbert bounds, then NNLS. Here one compiled call decides every
+    set by Wolfe's min-norm-point algorithm with the same certified bounds and margin
+    (`hull_distance_decide_many(..., wolfe=True)`: an answer is given only where a hull point or a
+    separating plane proves it), and what it leaves undecided (a distance within 1e-9 of the
+    threshold, a degenerate corral), or a set with a zero row (never from contacts: the edges are
+    unit), goes to `simox_force_closure` itself. So the answers can differ from the reference's only
+    where the reference itself is wrong beyond its own tolerances; tests/test_evaluation.py compares
+    the two on recorded closings of every shipped hand and on random sets."""
+    W = np.asarray(W, dtype=np.float64).reshape(-1, 6)
+    rows = np.asarray(rows, dtype=np.int64).reshape(-1)
+    out = np.zeros(len(rows), dtype=bool)
+    starts = np.concatenate([[0], np.cumsum(rows)[:-1]]).astype(np.int64)
+    full = np.flatnonzero(rows > 0)
+    if not full.size:
+        return out
+    zero_rows = np.add.reduceat((~np.any(W != 0.0, axis=1)).astype(np.int64), starts[full]) > 0
+    todo = full[~zero_rows & (rows[full] >= 4)]  # fewer than 4 rows: no (Simox's hull needs 4 points)
+    ref = full[zero_rows]
+    if todo.size:
+        decided = hull_distance_decide_many(W, starts[todo], rows[todo], slack, True)
+        out[todo] = decided == 1
+        ref = np.concatenate([ref, todo[decided < 0]])
+    for i in ref:
+        out[i] = simox_force_closure(W[starts[i]:starts[i] + rows[i]], slack)
+    return out
 
 
 def simox_force_closure_nnls(W: np.ndarray, slack: float = SIMOX_FC_SLACK) -> bool:
@@ -336,6 +378,34 @@ class RobustnessResult:
         return dict(self.__dict__)
 
 
+def displaced_gcp_poses(P: np.ndarray, T_obj_gcp: np.ndarray) -> np.ndarray:
+    """The GCP poses of the displaced copies, `P[i]⁻¹ · T_obj_gcp`: `(n, 4, 4)` float64, object frame.
+
+    P: (n, 4, 4) float64 rigid object displacements (`perturbation_matrices`); T_obj_gcp: (4, 4)
+    float64. One batched inversion and product instead of `transforms.invert` per copy, with the
+    same operations, so the same numbers bit for bit (tests/test_evaluation.py)."""
+    P = np.asarray(P, dtype=np.float64).reshape(-1, 4, 4)
+    Rt = np.swapaxes(P[:, :3, :3], 1, 2)
+    Pi = np.zeros_like(P)
+    Pi[:, :3, :3] = Rt
+    Pi[:, :3, 3] = -(Rt @ P[:, :3, 3, None])[..., 0]
+    Pi[:, 3, 3] = 1.0
+    return Pi @ np.asarray(T_obj_gcp, dtype=np.float64)
+
+
+def displaced_gcp_poses_reference(P: np.ndarray, T_obj_gcp: np.ndarray) -> np.ndarray:
+    """`displaced_gcp_poses` one copy at a time through `transforms.invert` (its reference)."""
+    return np.array([invert(Pk) @ np.asarray(T_obj_gcp, dtype=np.float64) for Pk in P]).reshape(-1, 4, 4)
+
+
+def _nominal_contacts(scene: HandScene, T_obj_gcp: np.ndarray, preshape: str | None, method: str) -> list[Contact]:
+    """The nominal grasp's contacts, as `evaluate_grasp(...).contacts` gives them (no contacts when the
+    open hand starts in collision), without scoring them: robustness reads only where they are."""
+    scene.set_gcp_pose(T_obj_gcp)
+    closing = close_hand(scene, preshape, method=method)
+    return [] if closing.initial_collision else closing.contacts
+
+
 def evaluate_robustness(scene: HandScene, scorer: GraspScorer, T_obj_gcp, preshape: str | None = None, *,
                         n: int | None = None, seed: int | np.random.SeedSequence = 0,
                         nominal: GraspEvaluation | None = None, method: str = "engine") -> RobustnessResult:
@@ -357,40 +427,43 @@ def evaluate_robustness_all(scene: HandScene, scorer: GraspScorer | ScorerSet, T
     `P⁻¹·T_obj_gcp`. Deltas come from `sample_pose_perturbations` with the (headline) protocol's
     bounds, which every protocol of a `ScorerSet` shares; the stream is
     `numpy.random.default_rng(seed)`, so a seed gives the same numbers in any process. The closings
-    are computed once; each protocol then decides force closure on the same contacts.
+    are computed once; each protocol then decides force closure on the same contacts. Without
+    `nominal` the nominal grasp is closed but not scored (only its contacts matter here). With the
+    engine, the copies' contacts go to the scorers as stacked arrays (`force_closure_stacked`).
     """
     head = scorer.protocol
     scorers = scorer.scorers if not only_headline else {head.name: scorer.scorers[head.name]}
     n = head.n_perturbations if n is None else int(n)
     T = np.asarray(T_obj_gcp, dtype=np.float64)
-    nominal = nominal or evaluate_grasp(scene, scorer, T, preshape, method=method)
+    contacts = nominal.contacts if nominal is not None else _nominal_contacts(scene, T, preshape, method)
     seed_value = seed if isinstance(seed, int) else None
-    if not nominal.contacts:
+    if not contacts:
         return {name: RobustnessResult(n, 0, 0, 0, 0.0, 0.0, s.protocol.to_dict(), seed_value)
                 for name, s in scorers.items()}
-    C = np.mean([c.point for c in nominal.contacts], axis=0)
+    C = np.mean([c.point for c in contacts], axis=0)
     rng = np.random.default_rng(seed)
     deltas = sample_pose_perturbations(n, rng, head.perturbation_pos_bound, head.perturbation_ori_bound,
                                        head.normal_sampling)
     P = perturbation_matrices(deltas, C)
     fc = {name: np.zeros(n, dtype=bool) for name in scorers}
     collision = np.zeros(n, dtype=bool)
-    poses = [invert(P[i]) @ T for i in range(n)]
+    poses = displaced_gcp_poses(P, T)
     engine = None
     if method != "naive":
         from graspbench.sim.engine import engine_or_none
 
         engine = engine_or_none(scene)
     if engine is not None:  # all displaced closings in one call of the engine
-        batch = engine.close(np.array(poses).reshape(-1, 4, 4), scene.hand.preshape_vector(preshape))
+        batch = engine.close(poses, scene.hand.preshape_vector(preshape))
         collision[:] = batch.initial_collision
         order = engine.links_by_name
-        touching, points, normals = batch.touching[:, order], batch.contact_point[:, order], batch.contact_normal[:, order]
-        free = np.flatnonzero(~collision)
-        pts = [points[i, touching[i]] for i in free]
-        nrm = [normals[i, touching[i]] for i in free]
+        free = ~collision
+        touching = batch.touching[free][:, order]  # (F, L) bool, links by name: the contacts' order
+        pts = batch.contact_point[free][:, order][touching]  # (K, 3) m, object frame, copy after copy
+        nrm = batch.contact_normal[free][:, order][touching]
+        counts = touching.sum(axis=1)
         for name, s in scorers.items():
-            fc[name][free] = s.force_closure_many(pts, nrm)
+            fc[name][free] = s.force_closure_stacked(pts, nrm, counts)
     else:
         for i in range(n):
             scene.set_gcp_pose(poses[i])

@@ -141,6 +141,119 @@ def test_batched_force_closure_many_equals_one_set_at_a_time(setup, protocol):
     assert bad.size == 0, [(int(i), len(points[i])) for i in bad]
 
 
+def _box_scorer(protocol="simox"):
+    box = trimesh.creation.box(extents=[0.06, 0.05, 0.12])  # benchmarks/bench_closing.py's box
+    return GraspScorer(protocol, box.vertices, box.faces)
+
+
+def test_simox_many_sets_equal_one_set_at_a_time_on_recorded_closings():
+    """`simox_force_closure_many` (one compiled Wolfe call over all sets, then the reference for what
+    it leaves) against its reference, `simox_force_closure` one set at a time, on 400 recorded
+    contact sets of engine closings (every shipped hand, the closing benchmark's displaced box grasps:
+    tests/fixtures/simox_contact_sets/make.py): the same decision for every set (tolerance: none)."""
+    from pathlib import Path
+
+    from graspbench.evaluation import simox_force_closure, simox_force_closure_many
+    from graspbench.quality import simox_contact_wrenches
+    from graspbench.quality.minnorm import hull_distance_decide_many
+
+    rec = np.load(Path(__file__).parent / "fixtures" / "simox_contact_sets" / "sets.npz")
+    scorer = _box_scorer()
+    p = scorer.protocol
+    W = simox_contact_wrenches(rec["points"], rec["normals"], scorer._simox_centre, scorer._simox_extent, None,
+                               p.mu, p.cone_edges, p.simox_cone)
+    rows = rec["counts"] * p.cone_edges
+    starts = np.concatenate([[0], np.cumsum(rows)[:-1]])
+    ref = np.array([simox_force_closure(W[a:a + r]) for a, r in zip(starts, rows)])
+    fast = simox_force_closure_many(W, rows)
+    assert set(rec["hand"].tolist()) >= {"armar3_right", "shadow_hand_right", "leap_hand_right", "robotiq_2f85",
+                                          "parallel_gripper"}
+    assert ref.any() and not ref.all()
+    assert np.flatnonzero(fast != ref).tolist() == []
+    # the compiled stage itself settles (nearly) every recorded set: the fallback is rare
+    assert np.count_nonzero(hull_distance_decide_many(W, starts, rows, 1e-4, True) < 0) <= 4
+    # the scorer's stacked entry point gives the same answers from the contacts
+    assert scorer.force_closure_stacked(rec["points"], rec["normals"], rec["counts"]).tolist() == ref.tolist()
+
+
+def test_simox_many_sets_equal_one_set_at_a_time_on_random_and_degenerate_sets():
+    """The same comparison on 400 random Simox wrench sets on the box (0 to 6 contacts, pinches
+    included), translated so that the origin lies around the 1e-4 slack, plus sets with a zero row
+    and sets of fewer than 4 rows: identical decisions."""
+    from graspbench.evaluation import simox_force_closure, simox_force_closure_many
+    from graspbench.quality import simox_contact_wrenches
+
+    scorer = _box_scorer()
+    p = scorer.protocol
+    rng = np.random.default_rng(3)
+    sets = []
+    for i in range(400):
+        k = int(rng.integers(1, 7))
+        d = rng.normal(size=(k, 3))
+        d /= np.linalg.norm(d, axis=1, keepdims=True)
+        if k == 2 and i % 2:
+            d[1] = -d[0] + 0.05 * rng.normal(size=3)
+            d[1] /= np.linalg.norm(d[1])
+        W = simox_contact_wrenches(0.03 * d, -d, scorer._simox_centre, scorer._simox_extent, None, p.mu,
+                                   p.cone_edges, p.simox_cone)
+        W = W + rng.normal(size=6) * rng.choice([0.0, 1e-5, 1e-4, 1e-3])
+        if i % 50 == 0:
+            W = np.vstack([W, np.zeros(6)])
+        sets.append(W)
+    sets += [np.ones((3, 6)), np.zeros((0, 6))]
+    rows = np.array([len(W) for W in sets])
+    ref = np.array([len(W) > 0 and simox_force_closure(W) for W in sets])
+    fast = simox_force_closure_many(np.concatenate(sets), rows)
+    assert ref.any() and not ref.all()
+    assert np.flatnonzero(fast != ref).tolist() == []
+
+
+@pytest.mark.parametrize("protocol", ["simox", "classical", "soft"])
+def test_stacked_force_closure_equals_the_list_form(protocol):
+    """`force_closure_stacked` (contacts stacked, counts per set) gives `force_closure_many`'s answers
+    for every protocol, empty sets included."""
+    scorer = _box_scorer(protocol)
+    rng = np.random.default_rng(4)
+    points, normals = [], []
+    for _ in range(120):
+        k = int(rng.integers(0, 6))
+        d = rng.normal(size=(k, 3))
+        d /= np.linalg.norm(d, axis=1, keepdims=True)
+        points.append(0.03 * d)
+        normals.append(-d)
+    counts = np.array([len(P) for P in points])
+    stacked = scorer.force_closure_stacked(np.concatenate(points), np.concatenate(normals), counts)
+    one_by_one = [scorer.force_closure_points(P, N) for P, N in zip(points, normals)]
+    assert stacked.tolist() == one_by_one
+
+
+def test_displaced_poses_equal_the_per_copy_inversion_bit_for_bit():
+    """`displaced_gcp_poses` (one batched inversion) against `invert(P[i]) @ T` per copy on 20 x 300
+    sampled displacements: the same float64 numbers (tolerance: none), so the closings cannot move."""
+    from scipy.spatial.transform import Rotation
+
+    from graspbench.evaluation import displaced_gcp_poses, displaced_gcp_poses_reference
+    from graspbench.quality import perturbation_matrices, sample_pose_perturbations
+
+    for seed in range(20):
+        rng = np.random.default_rng(seed)
+        P = perturbation_matrices(sample_pose_perturbations(300, rng, 0.01, np.radians(5), True), rng.normal(size=3) * 0.05)
+        T = make_pose(Rotation.from_rotvec(rng.normal(size=3)).as_matrix(), rng.normal(size=3) * 0.1)
+        assert np.array_equal(displaced_gcp_poses(P, T), displaced_gcp_poses_reference(P, T)), seed
+
+
+def test_robustness_without_a_nominal_equals_robustness_from_the_scored_nominal(setup):
+    """Without `nominal`, robustness closes the nominal grasp but does not score it; the result is the
+    one from `evaluate_grasp`'s nominal, with the engine and the naive loop alike."""
+    hand, scene, mesh, T_gcp = setup
+    scorer = GraspScorer("simox", mesh.vertices, mesh.faces, [0, 0, 0])
+    for method in ("engine", "naive"):
+        nominal = evaluate_grasp(scene, scorer, T_gcp, method=method)
+        a = evaluate_robustness(scene, scorer, T_gcp, n=20, seed=3, method=method)
+        b = evaluate_robustness(scene, scorer, T_gcp, n=20, seed=3, nominal=nominal, method=method)
+        assert a.to_dict() == b.to_dict()
+
+
 def test_the_flat_epsilon_reuses_the_set_s_classical_score(setup, monkeypatch):
     """With protocols whose perturbation count is the task's (not the preset's 300), the flat epsilon
     and Simox quality are still taken from the set's classical and simox scores, not computed again."""

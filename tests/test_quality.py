@@ -634,6 +634,34 @@ def test_quality_package_does_not_import_mujoco():
     assert subprocess.run([sys.executable, "-c", code]).returncode == 0
 
 
+def test_wolfe_hull_distance_bounds_never_change_the_decision():
+    """`hull_distance_decide_wolfe` (Wolfe's min-norm-point method, the certified bounds of
+    `hull_distance_decide`) on the same 3000 random sets around the threshold as the Gilbert test
+    above, plus sets far inside (distance 0) and far outside: every answer equals the exact NNLS
+    decision; and, being finite, it leaves almost none undecided (Gilbert leaves interior sets)."""
+    from graspbench.evaluation import simox_force_closure_nnls
+    from graspbench.quality.minnorm import hull_distance_decide_many, hull_distance_decide_wolfe
+
+    rng = np.random.default_rng(5)
+    decided, sets = 0, []
+    for k in range(3000):
+        m = int(rng.integers(4, 40))
+        W = rng.normal(size=(m, 6))
+        centre = W.mean(axis=0)
+        W = W - centre + rng.normal(size=6) * rng.choice([0.0, 1e-5, 1e-4, 1e-3, 1.0])
+        got = hull_distance_decide_wolfe(W, 1e-4)
+        if got >= 0:
+            decided += 1
+            assert bool(got) == simox_force_closure_nnls(W, 1e-4), f"set {k}"
+        sets.append((W, got))
+    assert decided > 2700
+    # the many-set form is the single-set function, set by set
+    rows = np.array([len(W) for W, _ in sets])
+    many = hull_distance_decide_many(np.concatenate([W for W, _ in sets]), np.concatenate([[0], np.cumsum(rows)[:-1]]),
+                                     rows, 1e-4, True)
+    assert many.tolist() == [g for _, g in sets]
+
+
 def test_certified_hull_distance_bounds_never_change_the_decision():
     """`hull_distance_decide` (Gilbert's algorithm with certified bounds) answers only where a
     bound settles distance(origin, hull) <= threshold; on 3000 random sets placed around the
