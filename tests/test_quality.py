@@ -603,9 +603,14 @@ def test_protocol_presets_and_serialisation():
     assert simox.n_perturbations == 300 and simox.perturbation_pos_bound == 0.010
     assert simox.perturbation_ori_bound == pytest.approx(np.deg2rad(5))
     assert not classical.simox_cone and classical.effective_mu == 0.35 and classical.measure == "epsilon"
-    for p in PRESETS.values():
+    from dataclasses import asdict
+
+    for p in [*PRESETS.values(), get_protocol("soft", patch_radius=0.004, n_perturbations=40)]:
         d = json.loads(json.dumps(p.to_dict()))
         assert QualityProtocol.from_dict(d) == p
+        # the field-by-field to_dict is dataclasses.asdict: the same keys, order, values and types
+        assert list(p.to_dict().items()) == list(asdict(p).items())
+        assert [type(v) for v in p.to_dict().values()] == [type(v) for v in asdict(p).values()]
     with pytest.raises(ValueError, match="known: classical, simox"):
         get_protocol("simoxx")
     with pytest.raises(ValueError, match="unknown quality protocol field"):

@@ -23,7 +23,7 @@ quality it is. Presets:
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, fields, replace
+from dataclasses import dataclass, fields, replace
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -124,8 +124,9 @@ class QualityProtocol:
         return 1.0 if self.simox_cone else float(self.mu)
 
     def to_dict(self) -> dict[str, Any]:
-        """All fields as plain JSON types."""
-        return asdict(self)
+        """All fields as plain JSON types (every field is a scalar, so this equals `dataclasses.asdict`
+        at a tenth of its cost: robustness records one per protocol per grasp)."""
+        return {f.name: getattr(self, f.name) for f in fields(self)}
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> "QualityProtocol":
