@@ -603,9 +603,14 @@ def test_protocol_presets_and_serialisation():
     assert simox.n_perturbations == 300 and simox.perturbation_pos_bound == 0.010
     assert simox.perturbation_ori_bound == pytest.approx(np.deg2rad(5))
     assert not classical.simox_cone and classical.effective_mu == 0.35 and classical.measure == "epsilon"
-    for p in PRESETS.values():
+    from dataclasses import asdict
+
+    for p in [*PRESETS.values(), get_protocol("soft", patch_radius=0.004, n_perturbations=40)]:
         d = json.loads(json.dumps(p.to_dict()))
         assert QualityProtocol.from_dict(d) == p
+        # the field-by-field to_dict is dataclasses.asdict: the same keys, order, values and types
+        assert list(p.to_dict().items()) == list(asdict(p).items())
+        assert [type(v) for v in p.to_dict().values()] == [type(v) for v in asdict(p).values()]
     with pytest.raises(ValueError, match="known: classical, simox"):
         get_protocol("simoxx")
     with pytest.raises(ValueError, match="unknown quality protocol field"):
@@ -632,6 +637,34 @@ def test_quality_package_does_not_import_mujoco():
 
     code = "import sys, graspbench.quality; sys.exit(int('mujoco' in sys.modules))"
     assert subprocess.run([sys.executable, "-c", code]).returncode == 0
+
+
+def test_wolfe_hull_distance_bounds_never_change_the_decision():
+    """`hull_distance_decide_wolfe` (Wolfe's min-norm-point method, the certified bounds of
+    `hull_distance_decide`) on the same 3000 random sets around the threshold as the Gilbert test
+    above, plus sets far inside (distance 0) and far outside: every answer equals the exact NNLS
+    decision; and, being finite, it leaves almost none undecided (Gilbert leaves interior sets)."""
+    from graspbench.evaluation import simox_force_closure_nnls
+    from graspbench.quality.minnorm import hull_distance_decide_many, hull_distance_decide_wolfe
+
+    rng = np.random.default_rng(5)
+    decided, sets = 0, []
+    for k in range(3000):
+        m = int(rng.integers(4, 40))
+        W = rng.normal(size=(m, 6))
+        centre = W.mean(axis=0)
+        W = W - centre + rng.normal(size=6) * rng.choice([0.0, 1e-5, 1e-4, 1e-3, 1.0])
+        got = hull_distance_decide_wolfe(W, 1e-4)
+        if got >= 0:
+            decided += 1
+            assert bool(got) == simox_force_closure_nnls(W, 1e-4), f"set {k}"
+        sets.append((W, got))
+    assert decided > 2700
+    # the many-set form is the single-set function, set by set
+    rows = np.array([len(W) for W, _ in sets])
+    many = hull_distance_decide_many(np.concatenate([W for W, _ in sets]), np.concatenate([[0], np.cumsum(rows)[:-1]]),
+                                     rows, 1e-4, True)
+    assert many.tolist() == [g for _, g in sets]
 
 
 def test_certified_hull_distance_bounds_never_change_the_decision():
