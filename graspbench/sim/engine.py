@@ -451,16 +451,44 @@ class ClosingEngine:
         return np.array([self.scene.root_qpos(t) for t in T]).reshape(-1, 7)
 
     def close(self, T_obj_gcp=None, q0=None, *, roots=None, check_initial: bool = True, max_rounds: int = 50,
-              contact_distance: float = 0.01) -> BatchClosing:
+              contact_distance: float = 0.01, warm=None) -> BatchClosing:
         """Close the hand from joints `q0` (`(n_joints,)`, default open) at each GCP pose
         `T_obj_gcp (N, 4, 4)` (object frame; an object displaced by P with the hand fixed is
-        `P⁻¹·T`), or at free-joint qpos `roots (N, 7)`. Leaves the scene at the last closing."""
+        `P⁻¹·T`), or at free-joint qpos `roots (N, 7)`. Leaves the scene at the last closing.
+
+        warm: None (default), or the nominal GCP pose `(4, 4)` (object frame) of which the N poses are
+        small displacements (`evaluate_robustness`'s copies): the nominal is closed once in record mode
+        and each copy replays its certified prefix (`graspbench.sim.warm`); the answers are the same.
+        `last_warm_start` then holds each copy's start (-1 scratch, 0 replayed whole, t iteration t)."""
+        from graspbench.sim import warm as ws
+
+        scene = self.scene
+        roots = self.root_poses(T_obj_gcp) if roots is None else np.ascontiguousarray(roots, dtype=np.float64).reshape(-1, 7)
+        q0 = scene.hand.open_q if q0 is None else np.ascontiguousarray(q0, dtype=np.float64)
+        if warm is None or len(roots) == 0:
+            self.last_warm_start = None
+            return self._close(roots, q0, check_initial, max_rounds, contact_distance, 0, ws.off_record(self),
+                               np.full(len(roots), -1, np.int64), np.zeros(len(roots)), np.zeros(len(roots), np.int64))
+        Tn = np.asarray(warm, dtype=np.float64).reshape(4, 4)
+        nominal = self.root_poses(Tn)
+        centre, a, b = ws.centre_and_bounds(nominal[0], roots, Tn[:3, 3])
+        rec = ws.new_record(self, centre, a, b, max_rounds)
+        try:
+            self._close(nominal, q0, check_initial, max_rounds, contact_distance, 1, rec, np.full(1, -1, np.int64),
+                        np.zeros(1), np.zeros(1, np.int64))
+            start, k = ws.resume_ticks(rec, a, b)
+            self.last_warm_start = start
+            return self._close(roots, q0, check_initial, max_rounds, contact_distance, 2, rec, start,
+                               np.ascontiguousarray(a), k)
+        finally:
+            ws.release(rec)
+
+    def _close(self, roots, q0, check_initial, max_rounds, contact_distance, wmode, rec, wstart, wa, wk) -> BatchClosing:
+        """One kernel call (`wmode`, `rec`, `wstart`, `wa`, `wk`: `close_batch`'s warm-start arguments)."""
         from graspbench.sim.kernel import close_batch
 
         scene = self.scene
         m, d = scene.model, scene.data
-        roots = self.root_poses(T_obj_gcp) if roots is None else np.ascontiguousarray(roots, dtype=np.float64).reshape(-1, 7)
-        q0 = scene.hand.open_q if q0 is None else np.ascontiguousarray(q0, dtype=np.float64)
         N, nL = len(roots), len(self.links)
         out = BatchClosing(
             q=np.zeros((N, self._nJ)), initial_collision=np.zeros(N, bool),
@@ -484,7 +512,7 @@ class ClosingEngine:
                     self.box_scratch.ctypes.data, d.geom_xpos.ctypes.data, d.geom_xmat.ctypes.data, self.con_good,
                     self.flt_i, self.flt_f, self.flt_path, self.obb_addr, self.obb_init, self.geom_kind,
                     out.q, out.initial_collision, out.colliding, out.hit, out.touching, out.contact_point,
-                    out.contact_normal, out.contact_distance, need_py, stats)
+                    out.contact_normal, out.contact_distance, need_py, stats, int(wmode), *rec, wstart, wa, wk)
         out.iterations[:], out.rounds[:], out.queries[:] = stats[:, 0], stats[:, 1], stats[:, 2]
         self.last_stats = stats
         for n in np.flatnonzero(need_py):

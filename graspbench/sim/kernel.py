@@ -390,7 +390,9 @@ def close_batch(fn, M, D, qpos, xpos, xquat, xmat, gxpos, gxmat, geom_rbound, ge
                 check_initial, max_rounds, contact_distance, con, con_addr, fromto, fromto_addr,
                 fol_i, fol_f, fol_ptr, geom_size, box_scratch, box_addr, gxpos_addr, gxmat_addr, con_good,
                 flt_i, flt_f, flt_path, obb_addr, obb_init, geom_kind,
-                q_out, init_out, init_link, hit_out, touch, cpoint, cnormal, cdist, need_py, stats):
+                q_out, init_out, init_link, hit_out, touch, cpoint, cnormal, cdist, need_py, stats,
+                wmode, wcen, wab, wB, wrv, wm, wsq, wsj, wsi, wsd, wsh, wfin, wfq, wfqp, wfh,
+                ck_idx, ck_q, ck_hit, ck_links, ck_m, act_rel_ptr, act_rel, wstart, wa, wk):
     """Close the hand from joints `q0` at each of `N` root poses.
 
     fn: (4,) intp, addresses of mj_kinematics, mj_geomDistance, mju_outsideBox and mj_collideOBB. M, D: mjModel*/mjData*. qpos,
@@ -424,7 +426,25 @@ def close_batch(fn, M, D, qpos, xpos, xquat, xmat, gxpos, gxmat, geom_rbound, ge
     steps; steps checked (not skipped by the clear window); pair visits in checks, of them skipped as
     certainly clear (`pair_until`); group visits, of them skipped (`grp_until`); answers from the last
     exact one at the same joints; answers by the joint-charge bound alone; motion (`_moved`) bounds
-    evaluated; one unused column."""
+    evaluated; one unused column.
+
+    Cross-copy warm start (`graspbench.sim.warm`): `wmode` 0 off; 1 record (one closing, the nominal
+    pose): object pairs are accepted as clear (or penetrating) by a bound only with the slack that the
+    displaced copies need, no window skips object pairs, and per iteration `tick` the state at its
+    start is stored (wsq (T, nq) qpos, wsj (T, n_joints) joints, wsi (T, 4) [rounds, iterations so
+    far, total of earlier rounds, active actors], wsd (T, n_actors), wsh (T, n_links)) with
+    wm (T, KB) the least certified slack (m) of its object-pair answers less wB[k] times their reach
+    (see `warm.py`; -inf where a hand-hand answer was within rounding of contact), and the final state
+    (wfin (5,) [valid, rounds, total, ticks, checks recorded], wfq, wfqp, wfh); 2 resume: closing n starts at the
+    stored start of iteration wstart[n] (>= 1), or at the stored final state (0), or from scratch (-1).
+    wcen (3,) m world: the centre of the copies' displacements; wab (2,) [a, b] the largest
+    translation (m) at the centre and rotation norm |R - I| of a copy; wrv (ngeom,) m: the radius of each
+    geom's hull points about its origin.
+    Per check of the record (iteration tick, joint j): ck_idx (T, n_joints) its row (-1 none) in
+    ck_q (Nc, n_joints) the tentative joints, ck_hit (Nc,) its answer, ck_links (Nc, n_links) the links
+    its object pairs hit, ck_m (Nc, KB) its least slack as wm. In mode 2 a check of actor a at
+    (tick, j) takes the record's answer where the joints that move a's pairs (act_rel[act_rel_ptr[a]:
+    act_rel_ptr[a + 1]]) equal the record's and ck_m[row, wk[n]] > wa[n] (copy n's bounds, `warm.py`)."""
     N = roots.shape[0]
     nJ = q0.shape[0]
     nA = actor_j.shape[0]
@@ -459,6 +479,10 @@ def close_batch(fn, M, D, qpos, xpos, xquat, xmat, gxpos, gxmat, geom_rbound, ge
     pair_until = np.empty(P, dtype=np.int64)  # a pair is certainly clear at checks up to this iteration
     grp_until = np.empty(group_i.shape[0], dtype=np.int64)  # the same for a group of pairs
     done = np.zeros(nA, dtype=np.bool_)
+    rho = np.zeros(P)  # record mode: reach (m) of g about wcen at `ref`
+    KB = wB.shape[0]
+    wrec = wmode == 1
+    nq = qpos.shape[0]
     nL = touch.shape[1]
     hit_link = np.zeros(nL, dtype=np.bool_)
     for n in range(N):
@@ -508,13 +532,69 @@ def close_batch(fn, M, D, qpos, xpos, xquat, xmat, gxpos, gxmat, geom_rbound, ge
         tick = 0
         rounds = 0
         total = 0
-        while True:
-            rounds += 1
-            done[:] = False
-            hit_link[:] = False
-            iterations = 0
-            active = nA
+        iterations = 0
+        active = nA
+        ncheck = 0
+        resume = False
+        skip = False
+        if wmode == 2 and wstart[n] >= 0:
+            # ---- warm start: the nominal closing's certified prefix (`graspbench.sim.warm`)
+            t0 = wstart[n]
+            if t0 == 0:
+                skip = True
+                for j in range(nJ):
+                    q[j] = wfq[j]
+                for i in range(nq):
+                    if i < root_adr or i >= root_adr + 7:
+                        qpos[i] = wfqp[i]
+                for L in range(nL):
+                    hit_link[L] = wfh[L]
+                rounds = wfin[1]
+                total = wfin[2]
+            else:
+                resume = True
+                for j in range(nJ):
+                    q[j] = wsj[t0, j]
+                for i in range(nq):
+                    if i < root_adr or i >= root_adr + 7:
+                        qpos[i] = wsq[t0, i]
+                for L in range(nL):
+                    hit_link[L] = wsh[t0, L]
+                for a in range(nA):
+                    done[a] = wsd[t0, a]
+                rounds = wsi[t0, 0]
+                iterations = wsi[t0, 1]
+                total = wsi[t0, 2]
+                active = wsi[t0, 3]
+                tick = t0 - 1
+            call_model_data(kin, M, D)
+            exact = True
+            fk_dirty[:] = False
+            fk_any = False
+        while not skip:
+            if resume:
+                resume = False
+            else:
+                rounds += 1
+                done[:] = False
+                hit_link[:] = False
+                iterations = 0
+                active = nA
             while active > 0:
+                if wmode == 1 and tick + 1 >= wsq.shape[0]:
+                    wmode = 0  # (cannot happen: the table holds every possible iteration) no record
+                    wfin[0] = -1
+                if wmode == 1:  # the state at the start of iteration tick + 1
+                    t1 = tick + 1
+                    for i in range(nq):
+                        wsq[t1, i] = qpos[i]
+                    for j in range(nJ):
+                        wsj[t1, j] = q[j]
+                    for L in range(nL):
+                        wsh[t1, L] = hit_link[L]
+                    for a in range(nA):
+                        wsd[t1, a] = done[a]
+                    wsi[t1, 0], wsi[t1, 1], wsi[t1, 2], wsi[t1, 3] = rounds, iterations, total, active
                 iterations += 1
                 tick += 1
                 for a in range(nA):
@@ -542,6 +622,29 @@ def close_batch(fn, M, D, qpos, xpos, xquat, xmat, gxpos, gxmat, geom_rbound, ge
                             window = _FOREVER
                             G = actor_groups[a, 0]  # the next group of hand-hand pairs
                             p = actor_pairs[a, 0] - 1
+                            rc = -1
+                            if wmode == 1 and ncheck < ck_q.shape[0] and tick < ck_idx.shape[0]:
+                                rc = ncheck  # record this check
+                                ncheck += 1
+                                ck_idx[tick, j] = rc
+                                for t in range(nJ):
+                                    ck_q[rc, t] = q[t]
+                            elif wmode == 2 and tick < ck_idx.shape[0] and ck_idx[tick, j] >= 0:
+                                r0 = ck_idx[tick, j]
+                                if ck_m[r0, wk[n]] > wa[n]:
+                                    reuse = True
+                                    for t in range(act_rel_ptr[a], act_rel_ptr[a + 1]):
+                                        if q[act_rel[t]] != ck_q[r0, act_rel[t]]:
+                                            reuse = False
+                                            break
+                                    if reuse:  # the nominal's certified answer at these joints
+                                        stats[n, 15] += 1
+                                        hit = ck_hit[r0]
+                                        for L in range(nL):
+                                            if ck_links[r0, L]:
+                                                hit_link[L] = True
+                                        window = 0
+                                        p = actor_pairs[a, 1]  # no pair to visit
                             while True:
                                 p += 1  # (here, so that `continue` moves on to the next pair)
                                 if p >= actor_pairs[a, 1]:
@@ -582,6 +685,9 @@ def close_batch(fn, M, D, qpos, xpos, xquat, xmat, gxpos, gxmat, geom_rbound, ge
                                     if pair_until[p] - tick < window:
                                         window = pair_until[p] - tick
                                     continue
+                                cv = 0.0
+                                rho_now = 0.0
+                                thr = CLEAR
                                 same = state[p] != 0
                                 if same:
                                     for t in range(K):
@@ -595,6 +701,8 @@ def close_batch(fn, M, D, qpos, xpos, xquat, xmat, gxpos, gxmat, geom_rbound, ge
                                 if same:
                                     stats[n, 12] += 1
                                     pen = state[p] == 2
+                                    cv = dpen[p] if pen else lb
+                                    rho_now = rho[p]
                                 else:
                                     for t in range(K):
                                         k = pair_kidx[p, t]
@@ -602,7 +710,12 @@ def close_batch(fn, M, D, qpos, xpos, xquat, xmat, gxpos, gxmat, geom_rbound, ge
                                             break
                                         lb -= abs(q[k] - ref[p, t]) * pair_kch[p, t]
                                     pen = False
-                                    if state[p] != 0 and lb > CLEAR:
+                                    if wmode == 1 and pair_i[p, 4] == 1 and state[p] != 0:
+                                        # record: the copies' slack at the pair's reach (ref + motion)
+                                        rho_now = rho[p] + (dref[p] - lb)
+                                        thr = CLEAR + wab[0] + wab[1] * rho_now
+                                    cv = lb
+                                    if state[p] != 0 and lb > thr:
                                         stats[n, 13] += 1
                                     else:
                                         if fk_any:
@@ -612,6 +725,12 @@ def close_batch(fn, M, D, qpos, xpos, xquat, xmat, gxpos, gxmat, geom_rbound, ge
                                                 geom_quat, qpos, xpos, xquat, xmat, gxpos, gxmat, R)
                                         g, h = pair_i[p, 0], pair_i[p, 1]
                                         fresh = True
+                                        if wmode == 1 and pair_i[p, 4] == 1:  # record: g's reach now
+                                            ex = gxpos[g, 0] - wcen[0]
+                                            ey = gxpos[g, 1] - wcen[1]
+                                            ez = gxpos[g, 2] - wcen[2]
+                                            rho_now = math.sqrt(ex * ex + ey * ey + ez * ez) + wrv[g]
+                                            thr = CLEAR + wab[0] + wab[1] * rho_now
                                         if state[p] == 1:
                                             stats[n, 14] += 1
                                             # the last exact distance less how far the geoms' points moved since
@@ -627,7 +746,8 @@ def close_batch(fn, M, D, qpos, xpos, xquat, xmat, gxpos, gxmat, geom_rbound, ge
                                                                                  geom_vert_ptr, geom_vert, gxpos, gxmat)
                                                 if lb2 > lb:
                                                     lb = lb2
-                                            fresh = not lb > CLEAR
+                                            fresh = not lb > thr
+                                            cv = lb
                                         elif state[p] == 2 and not pair_i[p, 7] and dpen[p] < -CLEAR:
                                             # penetrating at `ref`: its signed distance there plus how far
                                             # the geoms' points moved since bounds it from above (a
@@ -637,9 +757,10 @@ def close_batch(fn, M, D, qpos, xpos, xquat, xmat, gxpos, gxmat, geom_rbound, ge
                                             if pair_i[p, 6]:
                                                 ub += _moved(h, ref_pose, p, 12, geom_vert_ptr, geom_vert,
                                                              gxpos, gxmat)
-                                            if ub < -CLEAR:
+                                            if ub < -thr:  # -CLEAR (record: less the copies' slack)
                                                 pen = True
                                                 fresh = False
+                                                cv = ub
                                         if fresh:
                                             # ---- an exact answer for this pair
                                             stats[n, 5] += 1
@@ -652,9 +773,9 @@ def close_batch(fn, M, D, qpos, xpos, xquat, xmat, gxpos, gxmat, geom_rbound, ge
                                             if cd > 1e-9:  # separating direction: from g's centre to h's
                                                 sep[p, 0], sep[p, 1], sep[p, 2] = -dx / cd, -dy / cd, -dz / cd
                                                 sep[p, 3] = 0.0
-                                            if lb <= CLEAR:
+                                            if lb <= thr:
                                                 lb = _obb_gap(g, h, gxpos, gxmat, geom_aabb)
-                                            if lb <= CLEAR:
+                                            if lb <= thr:
                                                 # this pair's answer at these very joints, if it was
                                                 # computed earlier in this closing (blocked joints retry
                                                 # the same few configurations every iteration)
@@ -712,6 +833,8 @@ def close_batch(fn, M, D, qpos, xpos, xquat, xmat, gxpos, gxmat, geom_rbound, ge
                                                         cache_dir[p, c, 0], cache_dir[p, c, 1], cache_dir[p, c, 2] = (
                                                             sep[p, 0], sep[p, 1], sep[p, 2])
                                             dpen[p] = lb if pen and lb < -CLEAR else np.nan
+                                            cv = lb
+                                            rho[p] = rho_now
                                             if pen:
                                                 lb = -1.0
                                             if (not pen and sep[p, 3] == 0.0 and not pair_i[p, 6]
@@ -734,6 +857,25 @@ def close_batch(fn, M, D, qpos, xpos, xquat, xmat, gxpos, gxmat, geom_rbound, ge
                                             for t in range(9):
                                                 ref_pose[p, 3 + t] = gxmat[g, t]
                                                 ref_pose[p, 15 + t] = gxmat[h, t]
+                                if wmode == 1:
+                                    # record: the certified slack of this answer (m)
+                                    sl = -CLEAR - cv if pen else cv - CLEAR
+                                    if not sl > -1e300:
+                                        sl = -np.inf
+                                    if pair_i[p, 4] == 1:
+                                        if pen and rc >= 0:
+                                            ck_links[rc, pair_i[p, 5]] = True
+                                        for k in range(KB):
+                                            x = sl - wB[k] * rho_now
+                                            if x < wm[tick, k]:
+                                                wm[tick, k] = x
+                                            if rc >= 0 and x < ck_m[rc, k]:
+                                                ck_m[rc, k] = x
+                                    elif not sl > 0.0:
+                                        for k in range(KB):
+                                            wm[tick, k] = -np.inf
+                                            if rc >= 0:
+                                                ck_m[rc, k] = -np.inf
                                 if pen:
                                     hit = True
                                     if pair_i[p, 4] == 1:
@@ -746,12 +888,16 @@ def close_batch(fn, M, D, qpos, xpos, xquat, xmat, gxpos, gxmat, geom_rbound, ge
                                     if pair_f[p, 2] > 0:
                                         x = (lb - CLEAR) / pair_f[p, 2]
                                         free = int(math.floor(x)) - 2 if x < 1e9 else _FOREVER
+                                    if wmode == 1 and pair_i[p, 4] == 1:
+                                        free = 0  # record: every object pair answered at every check
                                     if free >= 1:
                                         pair_until[p] = tick + free
                                     if free < window:
                                         window = free
                             if not hit and window >= 1:
                                 free_until[a] = tick + window
+                            if rc >= 0:
+                                ck_hit[rc] = hit
                         if hit:
                             q[j] = old
                             qpos[qadr[j]] = old
@@ -769,6 +915,16 @@ def close_batch(fn, M, D, qpos, xpos, xquat, xmat, gxpos, gxmat, geom_rbound, ge
             total += iterations
             if iterations <= 2 or rounds >= max_rounds:
                 break
+        if wrec and not init_out[n]:
+            wfin[3], wfin[4] = tick, ncheck  # (what the caller resets)
+        if wmode == 1 and not init_out[n]:
+            wfin[0], wfin[1], wfin[2] = 1, rounds, total
+            for j in range(nJ):
+                wfq[j] = q[j]
+            for i in range(nq):
+                wfqp[i] = qpos[i]
+            for L in range(nL):
+                wfh[L] = hit_link[L]
         for j in range(nJ):
             q_out[n, j] = q[j]
         # ---- contacts of the links whose last step hit, as `HandScene.contacts_of_links`
