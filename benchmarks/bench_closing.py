@@ -12,11 +12,16 @@ grasp: `evaluate_robustness` (the simox protocol, `--robustness` perturbations) 
 grasps on the box that touch it, engine vs naive, same run.
 
     python benchmarks/bench_closing.py [--poses 200] [--seed 0] [--no-mug] [--hands NAME ...] [--robustness 100]
-                                       [--no-write]
+                                       [--no-write] [--warm] [--rounds 1]
 
 `--no-write` prints the tables without writing closing.json (reduced runs while developing). Per
 object it also prints the engine's counters per closing (`ClosingEngine.last_stats`): steps, checked
 steps, pair visits, exact pair evaluations, mj_geomDistance calls and collider calls in checks.
+
+`--warm` adds the engine with its cross-copy warm start (`ClosingEngine.close(..., warm=T)`, see
+`graspbench.sim.warm`) to the evaluation timing: `evaluate_robustness` itself, its engine's `close`
+given the grasp's nominal pose; the three methods alternate per round (`--rounds`), each time the
+least CPU time of its rounds.
 """
 
 from __future__ import annotations
@@ -71,17 +76,31 @@ def main() -> None:
     ap.add_argument("--hands", nargs="*", default=None, help="hands to run (default: every shipped hand)")
     ap.add_argument("--robustness", type=int, default=100, help="perturbations per grasp of the evaluation timing")
     ap.add_argument("--no-write", action="store_true", help="do not write results/benchmarks/closing.json")
+    ap.add_argument("--warm", action="store_true", help="also time the evaluation with the engine's warm start")
+    ap.add_argument("--rounds", type=int, default=1, help="evaluation timing rounds (least CPU time of each method)")
+    ap.add_argument("--no-closing", action="store_true", help="only the evaluation timing (reduced runs)")
     args = ap.parse_args()
     names = args.hands or list_hands()
     names = sorted(names, key=lambda n: (n != "armar3_right", n))
     out = {"poses_per_object": args.poses, "seed": args.seed,
            "machine": platform.processor() or platform.machine(), "hands": {}}
     for name in names:
-        entry = bench_hand(load_hand(name), objects(not args.no_mug), args)  # fresh object models per scene
+        entry = {} if args.no_closing else bench_hand(load_hand(name), objects(not args.no_mug), args)
         entry["evaluation"] = bench_evaluation(load_hand(name), args)
         out["hands"][name] = entry
+        if args.no_closing:
+            continue
         if name == "armar3_right" or "objects" not in out:
             out["hand"], out["objects"] = name, entry["objects"]
+    if args.warm or args.no_closing:
+        print("\nevaluation per grasp (ms, least CPU time of the rounds):")
+        for name, e in out["hands"].items():
+            ev = e["evaluation"]
+            print(f"{name:<20} naive {ev['naive_ms_per_grasp']:8.1f}  engine {ev['engine_ms_per_grasp']:7.1f}"
+                  + (f"  warm {ev['warm_ms_per_grasp']:7.1f}  warm/naive {ev['speedup_warm']:5.1f}x"
+                     f"  warm/engine {ev['warm_vs_engine']:5.2f}x  identical {ev['identical_warm']}" if args.warm else ""))
+    if args.no_closing:
+        return
     print("\nper hand, mean over objects (ms per closing):")
     print(f"{'hand':<20}{'naive':>9}{'single':>9}{'batch':>9}{'x single':>9}{'x batch':>8}"
           f"{'eval/grasp naive ms':>21}{'engine ms':>10}")
@@ -115,15 +134,39 @@ def bench_evaluation(hand, args) -> dict:
             if close_hand(scene).contacts:
                 grasps.append(T)
     evaluate_robustness(scene, scorer, grasps[0], n=4)  # compile outside the timing
+    engine = ClosingEngine.of(scene)
+    engine.close(grasps[0][None], warm=grasps[0])
     out = {"grasps": len(grasps), "perturbations": args.robustness}
     res = {}
-    for method in ("naive", "engine"):
-        t0 = time.perf_counter()
-        res[method] = [evaluate_robustness(scene, scorer, T, n=args.robustness, seed=i, method=method).to_dict()
-                       for i, T in enumerate(grasps)]
-        out[f"{method}_ms_per_grasp"] = (time.perf_counter() - t0) / len(grasps) * 1e3
+    methods = ("naive", "engine", "warm") if args.warm else ("naive", "engine")
+    best = {m: np.inf for m in methods}
+    for _ in range(max(1, args.rounds)):
+        for method in methods:
+            got, t = [], 0.0
+            for i, T in enumerate(grasps):
+                t0 = time.process_time()
+                if method == "warm":  # the engine's close given the nominal pose (evaluation.py is not changed)
+                    plain = engine.close
+                    engine.close = (lambda poses=None, q0=None, _T=T, _c=plain, **kw:  # the copies' batch only
+                                    _c(poses, q0, **kw) if poses is None else _c(poses, q0, warm=_T, **kw))
+                    try:
+                        r = evaluate_robustness(scene, scorer, T, n=args.robustness, seed=i)
+                    finally:
+                        del engine.close
+                else:
+                    r = evaluate_robustness(scene, scorer, T, n=args.robustness, seed=i, method=method)
+                t += time.process_time() - t0
+                got.append(r.to_dict())
+            res[method] = got
+            best[method] = min(best[method], t)
+    for method in methods:
+        out[f"{method}_ms_per_grasp"] = best[method] / len(grasps) * 1e3
     out["identical"] = res["naive"] == res["engine"]
     out["speedup"] = out["naive_ms_per_grasp"] / out["engine_ms_per_grasp"]
+    if args.warm:
+        out["identical_warm"] = res["naive"] == res["warm"]
+        out["speedup_warm"] = out["naive_ms_per_grasp"] / out["warm_ms_per_grasp"]
+        out["warm_vs_engine"] = out["engine_ms_per_grasp"] / out["warm_ms_per_grasp"]
     return out
 
 
