@@ -82,8 +82,10 @@ def _assert_same(a, b, where):
 
 @pytest.mark.parametrize("obj", sorted(OBJECTS))
 @pytest.mark.parametrize("hand_name", HANDS)
-def test_warm_copies_equal_reference(hand_name, obj):
-    """50 displaced copies of 3 touching grasps: warm-started batch vs the naive loop and vs the cold batch."""
+def test_warm_copies_equal_reference(hand_name, obj, monkeypatch):
+    """50 displaced copies of 3 touching grasps: warm-started batch vs the naive loop and vs the cold batch
+    (every call warm: no back-off)."""
+    monkeypatch.setattr(ws, "BACKOFF", 0)
     hand = load_hand(hand_name)
     scene = HandScene(hand, convex_parts_object(obj, OBJECTS[obj]))
     eng = ClosingEngine.of(scene)
@@ -181,3 +183,24 @@ def test_resume_ticks_pick_the_first_uncertain_iteration():
         assert start.tolist() == [4, 3, 0, 2, -1]  # the last fails at iteration 1: from scratch
     finally:
         ws.release(rec)
+
+
+def test_warm_backs_off_where_it_does_not_pay(monkeypatch):
+    """A call whose copies computed (nearly) all of the nominal's checks makes the next `BACKOFF` calls
+    plain (`last_warm_start` None), with the same answers."""
+    monkeypatch.setattr(ws, "MIN_SAVED", 1.01)  # no call can save that much
+    monkeypatch.setattr(ws, "BACKOFF", 2)
+    hand = load_hand("parallel_gripper")
+    scene = HandScene(hand, convex_parts_object("box", OBJECTS["box"]))
+    eng = ClosingEngine.of(scene)
+    T, centre = _grasps(scene, OBJECTS["box"], 1, _SEEDS["box"])[0]
+    poses = _copies(T, centre, 10, seed=9)
+    q0 = hand.preshape_vector(None)
+    first = eng.close(poses, q0, warm=T)
+    assert eng.last_warm_start is not None
+    for _ in range(2):
+        again = eng.close(poses, q0, warm=T)
+        assert eng.last_warm_start is None
+        np.testing.assert_array_equal(again.q, first.q)
+    eng.close(poses, q0, warm=T)
+    assert eng.last_warm_start is not None

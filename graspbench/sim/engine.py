@@ -198,6 +198,7 @@ class ClosingEngine:
         self.box_scratch = np.zeros(3)  # a box's half-sizes + margin, for mju_outsideBox
         self.con_good = np.zeros(mjffi.MAXCONPAIR, dtype=np.bool_)
         self._nJ = nJ
+        self._warm_backoff = 0  # calls left that ignore `warm` (see `close`)
 
     # ------------------------------------------------------------------ building
     @classmethod
@@ -459,13 +460,20 @@ class ClosingEngine:
         warm: None (default), or the nominal GCP pose `(4, 4)` (object frame) of which the N poses are
         small displacements (`evaluate_robustness`'s copies): the nominal is closed once in record mode
         and each copy replays its certified prefix (`graspbench.sim.warm`); the answers are the same.
-        `last_warm_start` then holds each copy's start (-1 scratch, 0 replayed whole, t iteration t)."""
+        `last_warm_start` then holds each copy's start (-1 scratch, 0 replayed whole, t iteration t).
+        Where a call's copies computed more than `1 - warm.MIN_SAVED` of the nominal's checks each
+        (the record did not pay), the next `warm.BACKOFF` calls of this engine close plainly."""
         from graspbench.sim import warm as ws
 
         scene = self.scene
         roots = self.root_poses(T_obj_gcp) if roots is None else np.ascontiguousarray(roots, dtype=np.float64).reshape(-1, 7)
         q0 = scene.hand.open_q if q0 is None else np.ascontiguousarray(q0, dtype=np.float64)
         if warm is None or len(roots) == 0:
+            self.last_warm_start = None
+            return self._close(roots, q0, check_initial, max_rounds, contact_distance, 0, ws.off_record(self),
+                               np.full(len(roots), -1, np.int64), np.zeros(len(roots)), np.zeros(len(roots), np.int64))
+        if self._warm_backoff > 0:  # the warm start did not pay on this scene lately: plain closings
+            self._warm_backoff -= 1
             self.last_warm_start = None
             return self._close(roots, q0, check_initial, max_rounds, contact_distance, 0, ws.off_record(self),
                                np.full(len(roots), -1, np.int64), np.zeros(len(roots)), np.zeros(len(roots), np.int64))
@@ -476,10 +484,16 @@ class ClosingEngine:
         try:
             self._close(nominal, q0, check_initial, max_rounds, contact_distance, 1, rec, np.full(1, -1, np.int64),
                         np.zeros(1), np.zeros(1, np.int64))
+            nominal_checks = float(self.last_stats[0, 7])
             start, k = ws.resume_ticks(rec, a, b)
             self.last_warm_start = start
-            return self._close(roots, q0, check_initial, max_rounds, contact_distance, 2, rec, start,
-                               np.ascontiguousarray(a), k)
+            out = self._close(roots, q0, check_initial, max_rounds, contact_distance, 2, rec, start,
+                              np.ascontiguousarray(a), k)
+            # checks the copies computed themselves, against the nominal's count per copy
+            computed = float((self.last_stats[:, 7] - self.last_stats[:, 15]).sum())
+            if computed > (1.0 - ws.MIN_SAVED) * nominal_checks * len(roots):
+                self._warm_backoff = ws.BACKOFF
+            return out
         finally:
             ws.release(rec)
 
