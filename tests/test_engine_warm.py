@@ -186,9 +186,10 @@ def test_resume_ticks_pick_the_first_uncertain_iteration():
 
 
 def test_warm_backs_off_where_it_does_not_pay(monkeypatch):
-    """A call whose copies computed (nearly) all of the nominal's checks makes the next `BACKOFF` calls
-    plain (`last_warm_start` None), with the same answers."""
+    """Warm calls that saved on average less than `MIN_SAVED` of the nominal's checks make the next
+    `BACKOFF` calls plain (`last_warm_start` None), with the same answers."""
     monkeypatch.setattr(ws, "MIN_SAVED", 1.01)  # no call can save that much
+    monkeypatch.setattr(ws, "SAVED_WINDOW", 1)
     monkeypatch.setattr(ws, "BACKOFF", 2)
     hand = load_hand("parallel_gripper")
     scene = HandScene(hand, convex_parts_object("box", OBJECTS["box"]))

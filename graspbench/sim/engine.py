@@ -199,6 +199,8 @@ class ClosingEngine:
         self.con_good = np.zeros(mjffi.MAXCONPAIR, dtype=np.bool_)
         self._nJ = nJ
         self._warm_backoff = 0  # calls left that ignore `warm` (see `close`)
+        self._warm_saved: list[float] = []  # the share of checks saved by the last warm calls
+        self.last_warm_start = None
 
     # ------------------------------------------------------------------ building
     @classmethod
@@ -461,8 +463,9 @@ class ClosingEngine:
         small displacements (`evaluate_robustness`'s copies): the nominal is closed once in record mode
         and each copy replays its certified prefix (`graspbench.sim.warm`); the answers are the same.
         `last_warm_start` then holds each copy's start (-1 scratch, 0 replayed whole, t iteration t).
-        Where a call's copies computed more than `1 - warm.MIN_SAVED` of the nominal's checks each
-        (the record did not pay), the next `warm.BACKOFF` calls of this engine close plainly."""
+        Where the copies of this engine's last `warm.SAVED_WINDOW` warm calls saved on average less
+        than `warm.MIN_SAVED` of the nominal's checks each (the record does not pay on this scene),
+        its next `warm.BACKOFF` calls close plainly (a speed policy: the answers are the same)."""
         from graspbench.sim import warm as ws
 
         scene = self.scene
@@ -489,9 +492,12 @@ class ClosingEngine:
             self.last_warm_start = start
             out = self._close(roots, q0, check_initial, max_rounds, contact_distance, 2, rec, start,
                               np.ascontiguousarray(a), k)
-            # checks the copies computed themselves, against the nominal's count per copy
+            # the share of the nominal's checks per copy that the copies did not compute themselves
             computed = float((self.last_stats[:, 7] - self.last_stats[:, 15]).sum())
-            if computed > (1.0 - ws.MIN_SAVED) * nominal_checks * len(roots):
+            saved = self._warm_saved
+            saved.append(1.0 - computed / max(nominal_checks * len(roots), 1.0))
+            del saved[:-ws.SAVED_WINDOW]
+            if len(saved) == ws.SAVED_WINDOW and sum(saved) / len(saved) < ws.MIN_SAVED:
                 self._warm_backoff = ws.BACKOFF
             return out
         finally:
