@@ -426,7 +426,7 @@ def close_batch(fn, M, D, qpos, xpos, xquat, xmat, gxpos, gxmat, geom_rbound, ge
     steps; steps checked (not skipped by the clear window); pair visits in checks, of them skipped as
     certainly clear (`pair_until`); group visits, of them skipped (`grp_until`); answers from the last
     exact one at the same joints; answers by the joint-charge bound alone; motion (`_moved`) bounds
-    evaluated; one unused column.
+    evaluated; checks answered from the warm-start record (mode 2).
 
     Cross-copy warm start (`graspbench.sim.warm`): `wmode` 0 off; 1 record (one closing, the nominal
     pose): object pairs are accepted as clear (or penetrating) by a bound only with the slack that the
