@@ -186,7 +186,7 @@ def test_resume_ticks_pick_the_first_uncertain_iteration():
 
 
 def test_warm_backs_off_where_it_does_not_pay(monkeypatch):
-    """Warm calls that saved on average less than `MIN_SAVED` of the nominal's checks make the next
+    """Warm calls that saved on average less than `MIN_SAVED` of the nominal's steps make the next
     `BACKOFF` calls plain (`last_warm_start` None), with the same answers."""
     monkeypatch.setattr(ws, "MIN_SAVED", 1.01)  # no call can save that much
     monkeypatch.setattr(ws, "SAVED_WINDOW", 1)

@@ -464,8 +464,9 @@ class ClosingEngine:
         and each copy replays its certified prefix (`graspbench.sim.warm`); the answers are the same.
         `last_warm_start` then holds each copy's start (-1 scratch, 0 replayed whole, t iteration t).
         Where the copies of this engine's last `warm.SAVED_WINDOW` warm calls saved on average less
-        than `warm.MIN_SAVED` of the nominal's checks each (the record does not pay on this scene),
-        its next `warm.BACKOFF` calls close plainly (a speed policy: the answers are the same)."""
+        than `warm.MIN_SAVED` of the nominal's steps each (replayed or answered from the record: the
+        record does not pay on this scene), its next `warm.BACKOFF` calls close plainly
+        (a speed policy: the answers are the same)."""
         from graspbench.sim import warm as ws
 
         scene = self.scene
@@ -487,15 +488,15 @@ class ClosingEngine:
         try:
             self._close(nominal, q0, check_initial, max_rounds, contact_distance, 1, rec, np.full(1, -1, np.int64),
                         np.zeros(1), np.zeros(1, np.int64))
-            nominal_checks = float(self.last_stats[0, 7])
+            nominal_steps = float(self.last_stats[0, 6])  # (record mode checks every step: count steps)
             start, k = ws.resume_ticks(rec, a, b)
             self.last_warm_start = start
             out = self._close(roots, q0, check_initial, max_rounds, contact_distance, 2, rec, start,
                               np.ascontiguousarray(a), k)
-            # the share of the nominal's checks per copy that the copies did not compute themselves
-            computed = float((self.last_stats[:, 7] - self.last_stats[:, 15]).sum())
+            # the share of the nominal's steps per copy that the copies did not take and check themselves
+            computed = float((self.last_stats[:, 6] - self.last_stats[:, 15]).sum())
             saved = self._warm_saved
-            saved.append(1.0 - computed / max(nominal_checks * len(roots), 1.0))
+            saved.append(1.0 - computed / max(nominal_steps * len(roots), 1.0))
             del saved[:-ws.SAVED_WINDOW]
             if len(saved) == ws.SAVED_WINDOW and sum(saved) / len(saved) < ws.MIN_SAVED:
                 self._warm_backoff = ws.BACKOFF

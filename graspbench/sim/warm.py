@@ -38,7 +38,7 @@ from numba import njit
 
 KB = 8  # rotation-norm grid of the record table
 CHECK_CAP = 200_000  # checks recorded per nominal closing (later ones are not reused)
-MIN_SAVED = 0.15  # warm calls whose copies saved on average less than this share of the nominal's checks
+MIN_SAVED = 0.30  # warm calls whose copies saved on average less than this share of the nominal's steps
 SAVED_WINDOW = 3  # ... over the engine's last this many warm calls do not pay:
 BACKOFF = 16  # ... its next calls this many close plainly (a speed policy: the answers are the same)
 _REL, _ABS = 1e-9, 1e-9  # the copies' displacement bounds are enlarged by this (relative, m)
