@@ -453,8 +453,10 @@ def evaluate_robustness_all(scene: HandScene, scorer: GraspScorer | ScorerSet, T
         from graspbench.sim.engine import engine_or_none
 
         engine = engine_or_none(scene)
-    if engine is not None:  # all displaced closings in one call of the engine
-        batch = engine.close(poses, scene.hand.preshape_vector(preshape))
+    if engine is not None:  # all displaced closings in one call of the engine, warm-started from the
+        # nominal grasp's closing where that is certified (graspbench.sim.warm: identical answers; the
+        # engine backs off by itself on scenes where the record does not pay)
+        batch = engine.close(poses, scene.hand.preshape_vector(preshape), warm=np.asarray(T, dtype=np.float64))
         collision[:] = batch.initial_collision
         order = engine.links_by_name
         free = ~collision
