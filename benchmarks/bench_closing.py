@@ -9,10 +9,12 @@ ratios, and the agreement with the reference (identical joints; same touching li
 point and normal difference). Writes results/benchmarks/closing.json: ARMAR-III's table at the top
 level (`hand`, `objects`, as before) and every hand's under `hands`, with its evaluation time per
 grasp: `evaluate_robustness` (the simox protocol, `--robustness` perturbations) of three approach
-grasps on the box that touch it, engine vs naive, same run.
+grasps on the box that touch it, engine (as a run calls it: the copies warm-started from the nominal
+closing, `graspbench.sim.warm`) vs naive, same run, CPU time, least of `--rounds`; `--cold` adds the
+engine without the warm start.
 
     python benchmarks/bench_closing.py [--poses 200] [--seed 0] [--no-mug] [--hands NAME ...] [--robustness 100]
-                                       [--no-write] [--warm] [--rounds 1]
+                                       [--no-write] [--cold] [--rounds 1] [--no-closing]
 
 `--no-write` prints the tables without writing closing.json (reduced runs while developing). Per
 object it also prints the engine's counters per closing (`ClosingEngine.last_stats`): steps, checked
@@ -76,7 +78,8 @@ def main() -> None:
     ap.add_argument("--hands", nargs="*", default=None, help="hands to run (default: every shipped hand)")
     ap.add_argument("--robustness", type=int, default=100, help="perturbations per grasp of the evaluation timing")
     ap.add_argument("--no-write", action="store_true", help="do not write results/benchmarks/closing.json")
-    ap.add_argument("--warm", action="store_true", help="also time the evaluation with the engine's warm start")
+    ap.add_argument("--cold", action="store_true",
+                    help="also time the evaluation with the engine but without its cross-copy warm start")
     ap.add_argument("--rounds", type=int, default=1, help="evaluation timing rounds (least CPU time of each method)")
     ap.add_argument("--no-closing", action="store_true", help="only the evaluation timing (reduced runs)")
     args = ap.parse_args()
@@ -92,13 +95,13 @@ def main() -> None:
             continue
         if name == "armar3_right" or "objects" not in out:
             out["hand"], out["objects"] = name, entry["objects"]
-    if args.warm or args.no_closing:
-        print("\nevaluation per grasp (ms, least CPU time of the rounds):")
-        for name, e in out["hands"].items():
-            ev = e["evaluation"]
-            print(f"{name:<20} naive {ev['naive_ms_per_grasp']:8.1f}  engine {ev['engine_ms_per_grasp']:7.1f}"
-                  + (f"  warm {ev['warm_ms_per_grasp']:7.1f}  warm/naive {ev['speedup_warm']:5.1f}x"
-                     f"  warm/engine {ev['warm_vs_engine']:5.2f}x  identical {ev['identical_warm']}" if args.warm else ""))
+    print("\nevaluation per grasp (ms, least CPU time of the rounds; engine = as a run: warm-started copies):")
+    for name, e in out["hands"].items():
+        ev = e["evaluation"]
+        print(f"{name:<20} naive {ev['naive_ms_per_grasp']:8.1f}  engine {ev['engine_ms_per_grasp']:7.1f}"
+              f"  engine/naive {ev['speedup']:5.1f}x  identical {ev['identical']}"
+              + (f"  cold {ev['cold_ms_per_grasp']:7.1f}  cold/naive {ev['speedup_cold']:5.1f}x"
+                 f"  warm/cold {ev['warm_vs_cold']:5.2f}x  identical {ev['identical_cold']}" if args.cold else ""))
     if args.no_closing:
         return
     print("\nper hand, mean over objects (ms per closing):")
@@ -138,19 +141,18 @@ def bench_evaluation(hand, args) -> dict:
     engine.close(grasps[0][None], warm=grasps[0])
     out = {"grasps": len(grasps), "perturbations": args.robustness}
     res = {}
-    methods = ("naive", "engine", "warm") if args.warm else ("naive", "engine")
+    methods = ("naive", "cold", "engine") if args.cold else ("naive", "engine")
     best = {m: np.inf for m in methods}
     for _ in range(max(1, args.rounds)):
         for method in methods:
             got, t = [], 0.0
             for i, T in enumerate(grasps):
                 t0 = time.process_time()
-                if method == "warm":  # the engine's close given the nominal pose (evaluation.py is not changed)
+                if method == "cold":  # the engine without the cross-copy warm start (evaluation.py passes it)
                     plain = engine.close
-                    engine.close = (lambda poses=None, q0=None, _T=T, _c=plain, **kw:  # the copies' batch only
-                                    _c(poses, q0, **kw) if poses is None else _c(poses, q0, warm=_T, **kw))
+                    engine.close = (lambda poses=None, q0=None, _c=plain, warm=None, **kw: _c(poses, q0, **kw))
                     try:
-                        r = evaluate_robustness(scene, scorer, T, n=args.robustness, seed=i)
+                        r = evaluate_robustness(scene, scorer, T, n=args.robustness, seed=i, method="engine")
                     finally:
                         del engine.close
                 else:
@@ -163,10 +165,10 @@ def bench_evaluation(hand, args) -> dict:
         out[f"{method}_ms_per_grasp"] = best[method] / len(grasps) * 1e3
     out["identical"] = res["naive"] == res["engine"]
     out["speedup"] = out["naive_ms_per_grasp"] / out["engine_ms_per_grasp"]
-    if args.warm:
-        out["identical_warm"] = res["naive"] == res["warm"]
-        out["speedup_warm"] = out["naive_ms_per_grasp"] / out["warm_ms_per_grasp"]
-        out["warm_vs_engine"] = out["engine_ms_per_grasp"] / out["warm_ms_per_grasp"]
+    if args.cold:
+        out["identical_cold"] = res["naive"] == res["cold"]
+        out["speedup_cold"] = out["naive_ms_per_grasp"] / out["cold_ms_per_grasp"]
+        out["warm_vs_cold"] = out["cold_ms_per_grasp"] / out["engine_ms_per_grasp"]
     return out
 
 
