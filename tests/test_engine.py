@@ -75,7 +75,7 @@ def _assert_same(engine_result, naive, where: str):
 
 @pytest.mark.parametrize("hand_name", HANDS + [BH8])
 def test_kernel_kinematics_matches_mujoco(hand_name):
-    from graspbench.sim.kernel import _fk
+    from graspbench.sim.kernel_pairs import _fk
 
     hand = load_hand(hand_name)
     scene = HandScene(hand, primitive_object("sphere", [0.03]))
@@ -127,7 +127,7 @@ _MANY = 1500  # approaches of the one large parity case (the batch API is cheap 
 def test_mesh_urdf_hand_equals_reference_on_many_approaches():
     """The Barrett BH8 URDF (mesh and box links) on the two-part hammer, 1,500 planner approaches:
     the batch engine against the naive loop on every one. Before the engine applied MuJoCo's midphase
-    filters (`kernel._mujoco_filters_pass`), 3 of these flagged an initial collision the reference
+    filters (`kernel_pairs._mujoco_filters_pass`), 3 of these flagged an initial collision the reference
     does not see (a palm-side mesh face resting on the hammer's face, ~4e-11 m of collider
     penetration that `mj_collideTree`'s box tests drop)."""
     hand = load_hand(BH8)
@@ -151,7 +151,7 @@ def test_kernel_pair_filters_equal_mj_collision(hand_name):
     """Per geom pair of the engine (closing pairs and initial pairs): MuJoCo's filters as the kernel
     applies them, then the pair's collider, penetrate exactly where `mj_collision` reports a
     penetrating contact for that pair; at random joints and at the hammer approaches that rest on it."""
-    from graspbench.sim.kernel import _collider_penetrates, _mujoco_filters_pass
+    from graspbench.sim.kernel_pairs import _collider_penetrates, _mujoco_filters_pass
 
     hand = load_hand(hand_name)
     scene = HandScene(hand, convex_parts_object("hammer", OBJECTS["hammer"]))
@@ -309,7 +309,7 @@ def test_exact_support_of_round_geoms_bounds_their_surface():
     geoms) and ellipsoids: never below the largest projection of points on the geom's surface (it
     must bound the geom), and within 1e-3 of it relative to the geom's size (it is that maximum, up
     to the sampling), where the box-corner points it replaces overshoot a capsule by ~0.4 of its radius."""
-    from graspbench.sim.kernel import _support, _support_exact
+    from graspbench.sim.kernel_pairs import _support, _support_exact
 
     rng = np.random.default_rng(8)
     xml = """<mujoco><worldbody>

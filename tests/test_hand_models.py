@@ -333,7 +333,7 @@ def test_box_box_penetration_matches_mj_collision_with_its_post_filter():
     contact in these cases; the kernel applies it so that it agrees wherever it does.)"""
     from graspbench.sim import mjffi
     from graspbench.sim.engine import collider_order
-    from graspbench.sim.kernel import _collider_penetrates
+    from graspbench.sim.kernel_pairs import _collider_penetrates
 
     xml = """<mujoco><option><flag gravity="disable"/></option><worldbody>
       <body name="a"><freejoint/><geom name="a" type="box" size="0.03 0.02 0.01"/></body>

@@ -410,7 +410,7 @@ class ClosingEngine:
 
     def _build_filters(self, m) -> None:
         """Per closing pair, then per initial pair: how `mj_collision` filters it before its collider
-        (see `graspbench.sim.kernel._mujoco_filters_pass`)."""
+        (see `graspbench.sim.kernel_pairs._mujoco_filters_pass`)."""
         rows_i, rows_f, path = [], [], []
         for g, h, margin in [(int(r[0]), int(r[1]), float(f[1])) for r, f in zip(self.pair_i, self.pair_f)] + [
                 (int(r[0]), int(r[1]), float(f[1])) for r, f in zip(self.init_i, self.init_f)]:
