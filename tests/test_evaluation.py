@@ -113,6 +113,17 @@ def test_protocols_with_different_perturbations_cannot_share_closings(setup):
         ScorerSet(["simox", "simox"], mesh.vertices, mesh.faces)
 
 
+def _random_directions(rng, k: int, pinch: bool) -> np.ndarray:
+    """(k, 3) unit directions (object frame) for a random contact set; with `pinch` and k == 2 the second
+    is nearly opposite the first (an antipodal-ish pinch, where hard and soft contacts differ)."""
+    d = rng.normal(size=(k, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    if k == 2 and pinch:
+        d[1] = -d[0] + 0.05 * rng.normal(size=3)
+        d[1] /= np.linalg.norm(d[1])
+    return d
+
+
 @pytest.mark.parametrize("protocol", ["classical", "soft"])
 def test_batched_force_closure_many_equals_one_set_at_a_time(setup, protocol):
     """The epsilon measures' `force_closure_many` (padded sets, `is_force_closure_batch`) against its
@@ -125,12 +136,7 @@ def test_batched_force_closure_many_equals_one_set_at_a_time(setup, protocol):
     rng = np.random.default_rng(11)
     points, normals = [], []
     for i in range(300):
-        k = int(rng.integers(0, 6))
-        d = rng.normal(size=(k, 3))
-        d /= np.linalg.norm(d, axis=1, keepdims=True)
-        if k == 2 and i % 2:
-            d[1] = -d[0] + 0.05 * rng.normal(size=3)
-            d[1] /= np.linalg.norm(d[1])
+        d = _random_directions(rng, int(rng.integers(0, 6)), pinch=bool(i % 2))
         points.append(RADIUS * d)
         normals.append(-d)
     fast = scorer.force_closure_many(points, normals)
@@ -188,12 +194,7 @@ def test_simox_many_sets_equal_one_set_at_a_time_on_random_and_degenerate_sets()
     rng = np.random.default_rng(3)
     sets = []
     for i in range(400):
-        k = int(rng.integers(1, 7))
-        d = rng.normal(size=(k, 3))
-        d /= np.linalg.norm(d, axis=1, keepdims=True)
-        if k == 2 and i % 2:
-            d[1] = -d[0] + 0.05 * rng.normal(size=3)
-            d[1] /= np.linalg.norm(d[1])
+        d = _random_directions(rng, int(rng.integers(1, 7)), pinch=bool(i % 2))
         W = simox_contact_wrenches(0.03 * d, -d, scorer._simox_centre, scorer._simox_extent, None, p.mu,
                                    p.cone_edges, p.simox_cone)
         W = W + rng.normal(size=6) * rng.choice([0.0, 1e-5, 1e-4, 1e-3])
