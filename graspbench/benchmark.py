@@ -1021,6 +1021,47 @@ def _examples(folder: Path, records: list[dict], task, cfg: EvaluationConfig) ->
             r.close()
 
 
+def redraw_examples(folder: Path) -> Path:
+    """Redraw the examples.png of the finished run in `folder` (results/<task>/<method>/) from its
+    evaluation chunks, without evaluating anything: the picture's code (graspbench.example_grasps,
+    graspbench.viz) is outside the evaluation key, so a change to it leaves the records valid and only
+    the picture old. Raises EvaluationError, naming the folder and what is missing, when the run's
+    chunks (data/evaluations/<task>/<method>/, under the key in its provenance.json) are not all here."""
+    from graspbench.tasks import load_task
+
+    folder = Path(folder)
+    try:
+        meta = json.loads((folder / "provenance.json").read_text())
+        key, task_name = meta["evaluation_key"], meta["task"]
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise EvaluationError(f"{folder / 'provenance.json'}: no finished run here ({type(exc).__name__}: {exc})") from exc
+    if meta.get("all_failed"):
+        raise EvaluationError(f"{folder}: every sample of this run failed; it has no examples.png to draw")
+    task = load_task(task_name)
+    cfg = EvaluationConfig.for_task(task)
+    work = work_dir(folder.parent.name, folder.name)
+    records: list[dict] = []
+    missing = []
+    for o in task.config["objects"]["eval"]:
+        starts = range(0, cfg.samples_per_object, cfg.chunk_size)
+        if not any(chunk_path(work, o, s).is_file() for s in starts):
+            continue  # an object this run did not evaluate (a run on a subset of the task's objects)
+        for s in starts:
+            c = read_chunk(chunk_path(work, o, s), key, cfg.predict_timeout)
+            if c is None:
+                missing.append(chunk_path(work, o, s).name)
+            else:
+                records += c["records"]
+    if missing or not records:
+        raise EvaluationError(
+            f"{folder}: {len(missing) if missing else 'all'} of its evaluation chunks under key {key} are not in "
+            f"{work / 'chunks'}" + (f" (first: {missing[0]})" if missing else "") + "; they are on the machine that "
+            f"ran it, or `python -m graspbench run --task {task_name.split('@')[0]}"
+            + (f" --hand {task.config['hand']}" if "@" in task_name else "") + f" --method {meta['method']}` "
+            "recomputes them")
+    return _examples(folder, records, task, cfg)
+
+
 def _run_pool(jobs, workers: int, counted, finished, emit) -> None:
     """The chunks on `workers` local processes; a worker left hung by a timed-out predict is replaced
     after its chunk (`worker_hung`)."""

@@ -139,11 +139,12 @@ def draw_examples(records: list[dict], out: Path, *, camera, depth_of: Callable[
 def render_grasp_on_object(hand_name: str, object_name: str, T_obj_gcp, q=None, *, size: int = 320,
                            hand_axis=None) -> np.ndarray:
     """`(size, size, 3) uint8`: the hand at `T_obj_gcp` (object frame) with joints `q` (None: open) on
-    the object, seen from the side of its approach — the view of `grasp_db.render_grasp`."""
+    the object, seen from the side of its approach where the hand leaves the object in sight
+    (`graspbench.viz.grasp_view`, as `grasp_db.render_grasp`)."""
     from graspbench.hands import load_hand
     from graspbench.objects import load_object
     from graspbench.sim.scene import HandScene
-    from graspbench.viz import snapshot
+    from graspbench.viz import grasp_view, snapshot
 
     hand = load_hand(hand_name)
     asset = load_object(object_name)
@@ -152,16 +153,9 @@ def render_grasp_on_object(hand_name: str, object_name: str, T_obj_gcp, q=None, 
     scene.set_gcp_pose(T)
     scene.set_joints(hand.open_q if q is None else np.asarray(q, dtype=np.float64))
     scene.forward()
-    a = T[:3, :3] @ np.asarray(hand.approach_axis if hand_axis is None else hand_axis, dtype=np.float64)
-    side = np.cross(a, [0.0, 0.0, 1.0])
-    if np.linalg.norm(side) < 1e-3:
-        side = np.array([1.0, 0.0, 0.0])
-    lo, hi = asset.bounds
-    lookat = 0.6 * (lo + hi) / 2 + 0.4 * T[:3, 3]
-    distance = 2.4 * (float(np.linalg.norm(hi - lo)) / 2 + 0.1)
-    return snapshot(scene.model, scene.data, lookat=lookat, distance=distance,
-                    azimuth=float(np.degrees(np.arctan2(side[1], side[0]))), elevation=-25.0,
-                    width=size, height=size, show_groups=(1, 2))
+    view = grasp_view(scene.model, scene.data, scene.model.geom_bodyid[scene.object_geoms], T,
+                      hand.approach_axis if hand_axis is None else hand_axis, asset.bounds)
+    return snapshot(scene.model, scene.data, **view, width=size, height=size, show_groups=(1, 2))
 
 
 def scene_image_from_record(hand_name: str, q_of: Callable[[dict], Any] | None = None,

@@ -419,25 +419,18 @@ def example_indices(db: GraspDatabase, k: int = 2) -> list[int]:
 
 
 def render_grasp(hand, asset, db: GraspDatabase, i: int, size: int = 420) -> np.ndarray:
-    """`(size, size, 3) uint8`: grasp `i` with the closed hand, seen from the side of its approach."""
+    """`(size, size, 3) uint8`: grasp `i` with the closed hand, seen from the side of its approach where
+    the hand leaves the object in sight (`graspbench.viz.grasp_view`)."""
     from graspbench.sim.scene import HandScene
-    from graspbench.viz import snapshot
+    from graspbench.viz import grasp_view, snapshot
 
     scene = HandScene(hand, asset.mjcf_model(), visual=True)
     scene.set_gcp_pose(db.poses[i])
     scene.set_joints(db.arrays["joints"][i])
     scene.forward()
-    a = db.poses[i][:3, :3] @ np.asarray(hand.approach_axis, dtype=np.float64)
-    side = np.cross(a, [0.0, 0.0, 1.0])
-    if np.linalg.norm(side) < 1e-3:
-        side = np.array([1.0, 0.0, 0.0])
-    lo, hi = asset.bounds
-    centre = (lo + hi) / 2
-    lookat = 0.6 * centre + 0.4 * db.poses[i][:3, 3]
-    distance = 2.4 * (float(np.linalg.norm(hi - lo)) / 2 + 0.1)
-    return snapshot(scene.model, scene.data, lookat=lookat, distance=distance,
-                    azimuth=float(np.degrees(np.arctan2(side[1], side[0]))), elevation=-25.0,
-                    width=size, height=size, show_groups=(1, 2))
+    view = grasp_view(scene.model, scene.data, scene.model.geom_bodyid[scene.object_geoms], db.poses[i],
+                      hand.approach_axis, asset.bounds)
+    return snapshot(scene.model, scene.data, **view, width=size, height=size, show_groups=(1, 2))
 
 
 def draw_database(db: GraspDatabase, asset, hand, out: str | Path, examples: int = 2) -> Path:

@@ -31,6 +31,81 @@ def snapshot(model: mujoco.MjModel, data: mujoco.MjData, *, lookat, distance: fl
         return renderer.render().copy()
 
 
+#: The views `grasp_view` tries, in order: (azimuth offset from the side of the approach, elevation), degrees.
+GRASP_VIEWS = ((0.0, -25.0), (180.0, -25.0), (90.0, -25.0), (-90.0, -25.0),
+               (0.0, 25.0), (180.0, 25.0), (90.0, 25.0), (-90.0, 25.0))
+#: `grasp_view` keeps the first view while at least this share of its rays reaches the object first.
+VISIBLE_ENOUGH = 0.5
+
+
+def camera_position(view: dict) -> np.ndarray:
+    """`(3,)` m, world: where MuJoCo's free camera of `view` (lookat, distance, azimuth and elevation in
+    degrees, as `snapshot` takes them) is (mjv_updateCamera: lookat − distance · forward)."""
+    az, el = np.radians(view["azimuth"]), np.radians(view["elevation"])
+    forward = np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
+    return np.asarray(view["lookat"], dtype=np.float64) - float(view["distance"]) * forward
+
+
+def visible_share(model: mujoco.MjModel, data: mujoco.MjData, object_bodies, view: dict, bounds,
+                  show_groups=(1, 2)) -> float:
+    """The share of rays from `view`'s camera to 9 points inside the object's box (`bounds`: ((3,), (3,))
+    m, world; its centre and the corners of the box shrunk to 40 %) that hit a geom of `object_bodies`
+    first (`mj_ray` over the geoms of `show_groups`); a ray that hits nothing before its point is not
+    counted, and 1.0 when none is. Poses must be current (mj_forward or mj_kinematics)."""
+    lo, hi = (np.asarray(b, dtype=np.float64) for b in bounds)
+    centre, half = (lo + hi) / 2, 0.4 * (hi - lo) / 2
+    targets = [centre] + [centre + half * np.array([sx, sy, sz]) for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]
+    groups = np.zeros(6, dtype=np.uint8)
+    for g in show_groups:
+        groups[g] = 1
+    bodies = {int(b) for b in object_bodies}
+    cam = camera_position(view)
+    geomid = np.zeros(1, dtype=np.int32)
+    seen = hidden = 0
+    for p in targets:
+        x = mujoco.mj_ray(model, data, cam, p - cam, groups, 1, -1, geomid)  # hit at cam + x (p - cam)
+        if x < 0 or x > 1.0:
+            continue  # nothing in front of this point
+        if int(model.geom_bodyid[geomid[0]]) in bodies:
+            seen += 1
+        else:
+            hidden += 1
+    return 1.0 if seen + hidden == 0 else seen / (seen + hidden)
+
+
+def grasp_view(model: mujoco.MjModel, data: mujoco.MjData, object_bodies, T_obj_gcp, approach_axis, bounds,
+               show_groups=(1, 2)) -> dict:
+    """The free camera (`snapshot`'s lookat, distance, azimuth, elevation) for a picture of a grasp.
+
+    The first view is the one every grasp picture used: from the side of the approach (perpendicular to
+    the approach and the world's z), 25° from above, looking at a point 60 % of the way from the GCP to
+    the object's centre, from 2.4 × (half the object's box diagonal + 0.1 m). A large hand (the Shadow
+    hand's forearm) can fill that view or hold the camera inside it, so the view is kept only while its
+    `visible_share` is at least VISIBLE_ENOUGH; otherwise the first of GRASP_VIEWS that shows the most.
+
+    T_obj_gcp: (4, 4) the GCP pose in the world (= object) frame, m. approach_axis: (3,) the hand's
+    approach in the GCP frame. bounds: ((3,), (3,)) the object's box, m, world frame. object_bodies: the
+    object's body ids. The scene's poses must be current."""
+    T = np.asarray(T_obj_gcp, dtype=np.float64)
+    a = T[:3, :3] @ np.asarray(approach_axis, dtype=np.float64)
+    side = np.cross(a, [0.0, 0.0, 1.0])
+    if np.linalg.norm(side) < 1e-3:
+        side = np.array([1.0, 0.0, 0.0])
+    lo, hi = (np.asarray(b, dtype=np.float64) for b in bounds)
+    lookat = 0.6 * (lo + hi) / 2 + 0.4 * T[:3, 3]
+    distance = 2.4 * (float(np.linalg.norm(hi - lo)) / 2 + 0.1)
+    azimuth0 = float(np.degrees(np.arctan2(side[1], side[0])))
+    best, best_share = None, -1.0
+    for k, (d_az, el) in enumerate(GRASP_VIEWS):
+        view = {"lookat": lookat, "distance": distance, "azimuth": azimuth0 + d_az, "elevation": el}
+        share = visible_share(model, data, object_bodies, view, (lo, hi), show_groups)
+        if k == 0 and share >= VISIBLE_ENOUGH:
+            return view
+        if share > best_share:
+            best, best_share = view, share
+    return best
+
+
 def save_panels(path: str | Path, images, titles, suptitle: str | None = None) -> Path:
     """Save images side by side with titles as one PNG (atomically)."""
     import matplotlib

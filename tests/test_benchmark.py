@@ -482,6 +482,25 @@ def test_run_command_writes_every_result_file_and_a_leaderboard_row(task, fresh,
     assert str(folder) in capsys.readouterr().err
 
 
+def test_report_redraws_a_runs_examples_from_its_chunks_and_names_a_run_without_them(task, fresh, capsys):
+    from graspbench.benchmark import work_dir
+    from graspbench.cli import main
+
+    assert main(["run", "--task", "tiny", "--method", "random", "--workers", "1"]) == 0
+    folder = results_folder("tiny", "random")
+    drawn = (folder / "examples.png").read_bytes()
+    (folder / "examples.png").unlink()
+    assert main(["report", "--examples"]) == 0
+    assert (folder / "examples.png").read_bytes() == drawn  # the same records, the same picture
+    assert "tiny/random/examples.png: redrawn" in capsys.readouterr().out
+    for chunk in (work_dir("tiny", "random") / "chunks").glob("*.json"):
+        chunk.unlink()
+    assert main(["report", "--examples"]) == 2
+    err = capsys.readouterr().err
+    assert str(folder) in err and "evaluation chunks" in err and "--method random" in err
+    assert (folder / "examples.png").read_bytes() == drawn  # left as it was
+
+
 def test_two_worker_processes_give_the_records_of_one(task, tmp_path, monkeypatch):
     keys = ("object", "sample_index", "valid", "avpp_distance", "robustness", "quality", "T_cam_obj", "T_cam_gcp")
     out = []

@@ -303,6 +303,52 @@ def test_scene_picture_of_a_record():
     assert img.reshape(-1, 3).std(axis=0).max() > 5  # something was drawn, not a blank frame
 
 
+#: A recorded grasp (table1@shadow_hand_right, oracle, softball #0, 2026-12-25) whose side view had the
+#: camera inside the Shadow hand's forearm: T_obj_gcp (4, 4) m, object frame, and the closed joints (rad).
+SHADOW_SOFTBALL_GCP = [[0.884561, -0.415626, -0.211677, -0.042458], [-0.221471, 0.025137, -0.974843, 0.006139],
+                       [0.410491, 0.909188, -0.069814, 0.088749], [0.0, 0.0, 0.0, 1.0]]
+SHADOW_SOFTBALL_Q = [0.62, 0.62, 0.64, 0.66, 0.64, 0.64, 0.62, 0.6, 0.62, 0.62, 0.62]
+
+
+def _grasp_scene(hand_name, object_name, T, q):
+    from graspbench.hands import load_hand
+    from graspbench.objects import load_object
+    from graspbench.sim.scene import HandScene
+
+    hand, asset = load_hand(hand_name), load_object(object_name)
+    scene = HandScene(hand, asset.mjcf_model(), visual=True)
+    scene.set_gcp_pose(np.asarray(T, dtype=np.float64))
+    scene.set_joints(np.asarray(q, dtype=np.float64) if q is not None else hand.open_q)
+    scene.forward()
+    return hand, asset, scene
+
+
+def test_grasp_view_moves_the_camera_out_of_a_hand_that_hides_the_object():
+    from graspbench.viz import GRASP_VIEWS, VISIBLE_ENOUGH, grasp_view, visible_share
+
+    hand, asset, scene = _grasp_scene("shadow_hand_right", "softball", SHADOW_SOFTBALL_GCP, SHADOW_SOFTBALL_Q)
+    bodies = scene.model.geom_bodyid[scene.object_geoms]
+    view = grasp_view(scene.model, scene.data, bodies, SHADOW_SOFTBALL_GCP, hand.approach_axis, asset.bounds)
+    side = np.cross(np.asarray(SHADOW_SOFTBALL_GCP)[:3, :3] @ hand.approach_axis, [0.0, 0.0, 1.0])
+    first = dict(view, azimuth=float(np.degrees(np.arctan2(side[1], side[0]))) + GRASP_VIEWS[0][0],
+                 elevation=GRASP_VIEWS[0][1])  # the side view every picture used before
+    assert visible_share(scene.model, scene.data, bodies, first, asset.bounds) < VISIBLE_ENOUGH  # the forearm
+    assert (view["azimuth"], view["elevation"]) != (first["azimuth"], first["elevation"])
+    assert visible_share(scene.model, scene.data, bodies, view, asset.bounds) >= VISIBLE_ENOUGH
+
+
+def test_grasp_view_keeps_the_side_view_when_the_object_is_in_sight():
+    from graspbench.viz import grasp_view
+
+    T = np.array([[0.0, 0.0, 1.0, -0.15], [0.0, -1.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0]])
+    # ARMAR-III open, 15 cm from the apple's origin, approaching it along the world's +x (its GCP +z)
+    hand, asset, scene = _grasp_scene("armar3_right", "apple", T, None)
+    view = grasp_view(scene.model, scene.data, scene.model.geom_bodyid[scene.object_geoms], T, hand.approach_axis,
+                      asset.bounds)
+    side = np.cross(T[:3, :3] @ hand.approach_axis, [0.0, 0.0, 1.0])
+    assert view["azimuth"] == float(np.degrees(np.arctan2(side[1], side[0]))) and view["elevation"] == -25.0
+
+
 def test_paper_agreement_is_the_per_object_correlation():
     """`r vs paper`: Pearson r of our per-object simox force closure with the paper's, recomputed here."""
     from graspbench.report import PAPER_TABLE1, paper_agreement

@@ -2,6 +2,7 @@
 
     python -m graspbench report                       # results/site/ from every results folder
     python -m graspbench report --check               # ... then open it in headless Chromium, save screenshots
+    python -m graspbench report --examples            # first redraw every run's examples.png from its chunks
     python -m graspbench robustness-curve --task table1-quick --method dcnn --recompute
 """
 
@@ -21,6 +22,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--check", action="store_true",
                    help="open the index and one method page in headless Chromium; fail on console errors, broken "
                         "links or images; save screenshots into SITE/screenshots/")
+    p.add_argument("--examples", action="store_true",
+                   help="first redraw each run's examples.png from its evaluation chunks in data/ (after a change to "
+                        "the picture code, which is outside the evaluation key; nothing is evaluated); a run whose "
+                        "chunks are not here is named and left as it is")
     p.set_defaults(func=_report)
 
     c = sub.add_parser("robustness-curve",
@@ -42,6 +47,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 def _report(args: argparse.Namespace) -> int:
     from graspbench.site import build_site
 
+    failed = _redraw_examples(args.results) if args.examples else 0
     r = build_site(args.results, args.out)
     for b in r.broken:
         print(f"broken: results/{b.folder}: {b.reason}", file=sys.stderr)
@@ -63,7 +69,32 @@ def _report(args: argparse.Namespace) -> int:
                 bad = True
                 print(f"  {prob}", file=sys.stderr)
         return 1 if bad else 0
-    return 0
+    return 2 if failed else 0
+
+
+def _redraw_examples(results: Path | None) -> int:
+    """Redraw examples.png of every finished run under `results` (`benchmark.redraw_examples`); prints
+    one line per run (redrawn, unchanged, or why not) and returns how many could not be redrawn."""
+    from graspbench import paths
+    from graspbench.benchmark import redraw_examples
+    from graspbench.errors import GraspbenchError
+
+    root = Path(results) if results is not None else paths.results_dir()
+    folders = sorted(p.parent for p in root.glob("*/*/provenance.json") if p.parent.parent.name not in ("site", "benchmarks"))
+    failed = 0
+    for i, folder in enumerate(folders, 1):
+        old = (folder / "examples.png").read_bytes() if (folder / "examples.png").is_file() else None
+        t0 = time.perf_counter()
+        try:
+            out = redraw_examples(folder)
+        except GraspbenchError as exc:
+            failed += 1
+            print(f"[{i}/{len(folders)}] not redrawn: {exc}", file=sys.stderr, flush=True)
+            continue
+        said = "unchanged" if old == out.read_bytes() else "redrawn"
+        print(f"[{i}/{len(folders)}] {folder.relative_to(root)}/examples.png: {said} ({time.perf_counter() - t0:.0f} s)",
+              flush=True)
+    return failed
 
 
 def _curve(args: argparse.Namespace) -> int:
