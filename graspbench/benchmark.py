@@ -1025,28 +1025,34 @@ def redraw_examples(folder: Path) -> Path:
     """Redraw the examples.png of the finished run in `folder` (results/<task>/<method>/) from its
     evaluation chunks, without evaluating anything: the picture's code (graspbench.example_grasps,
     graspbench.viz) is outside the evaluation key, so a change to it leaves the records valid and only
-    the picture old. Raises EvaluationError, naming the folder and what is missing, when the run's
-    chunks (data/evaluations/<task>/<method>/, under the key in its provenance.json) are not all here."""
+    the picture old. The run's own objects (its table1.json) and samples per object (its provenance)
+    are read back, under the results folder's lock (a run writing it is an error naming it). Raises
+    EvaluationError, naming the folder and what is wrong, when the task file changed since the run or
+    any of the run's chunks (data/evaluations/<task>/<method>/, under its evaluation key) is not here;
+    the picture is then left as it is."""
     from graspbench.tasks import load_task
 
     folder = Path(folder)
     try:
         meta = json.loads((folder / "provenance.json").read_text())
         key, task_name = meta["evaluation_key"], meta["task"]
+        if meta.get("all_failed"):
+            raise EvaluationError(f"{folder}: every sample of this run failed; it has no examples.png to draw")
+        objects = [row["object"] for row in json.loads((folder / "table1.json").read_text())["table"]["objects"]]
     except (OSError, ValueError, KeyError, TypeError) as exc:
-        raise EvaluationError(f"{folder / 'provenance.json'}: no finished run here ({type(exc).__name__}: {exc})") from exc
-    if meta.get("all_failed"):
-        raise EvaluationError(f"{folder}: every sample of this run failed; it has no examples.png to draw")
+        raise EvaluationError(f"{folder}: no finished run here (provenance.json, table1.json: "
+                              f"{type(exc).__name__}: {exc})") from exc
     task = load_task(task_name)
+    if meta.get("task_hash") not in (None, task.hash):
+        raise EvaluationError(f"{folder}: recorded with task {task_name!r} of hash {meta['task_hash'][:12]}, its file "
+                              f"({task.path}) now hashes {task.hash[:12]}: its views cannot be drawn from it")
     cfg = EvaluationConfig.for_task(task)
+    per_object = int(meta.get("samples_per_object", cfg.samples_per_object))
     work = work_dir(folder.parent.name, folder.name)
     records: list[dict] = []
     missing = []
-    for o in task.config["objects"]["eval"]:
-        starts = range(0, cfg.samples_per_object, cfg.chunk_size)
-        if not any(chunk_path(work, o, s).is_file() for s in starts):
-            continue  # an object this run did not evaluate (a run on a subset of the task's objects)
-        for s in starts:
+    for o in objects:
+        for s in range(0, per_object, cfg.chunk_size):
             c = read_chunk(chunk_path(work, o, s), key, cfg.predict_timeout)
             if c is None:
                 missing.append(chunk_path(work, o, s).name)
@@ -1054,12 +1060,14 @@ def redraw_examples(folder: Path) -> Path:
                 records += c["records"]
     if missing or not records:
         raise EvaluationError(
-            f"{folder}: {len(missing) if missing else 'all'} of its evaluation chunks under key {key} are not in "
-            f"{work / 'chunks'}" + (f" (first: {missing[0]})" if missing else "") + "; they are on the machine that "
-            f"ran it, or `python -m graspbench run --task {task_name.split('@')[0]}"
-            + (f" --hand {task.config['hand']}" if "@" in task_name else "") + f" --method {meta['method']}` "
-            "recomputes them")
-    return _examples(folder, records, task, cfg)
+            f"{folder}: {len(missing)} of its evaluation chunks under key {key} are not in {work / 'chunks'}"
+            + (f" (first: {missing[0]})" if missing else "") + "; they are on the machine that ran it, or `"
+            + str(meta.get("command") or f"python -m graspbench run --task {task_name}") + "` recomputes them")
+    try:
+        with folder_lock(folder):
+            return _examples(folder, records, task, cfg)
+    except LockedError as exc:
+        raise EvaluationError(f"{exc}; a run is writing this folder: redraw its picture after it") from exc
 
 
 def _run_pool(jobs, workers: int, counted, finished, emit) -> None:

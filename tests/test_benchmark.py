@@ -493,6 +493,9 @@ def test_report_redraws_a_runs_examples_from_its_chunks_and_names_a_run_without_
     assert main(["report", "--examples"]) == 0
     assert (folder / "examples.png").read_bytes() == drawn  # the same records, the same picture
     assert "tiny/random/examples.png: redrawn" in capsys.readouterr().out
+    with folder_lock(folder):  # a run writing the folder: named, nothing drawn
+        assert main(["report", "--examples"]) == 2
+    assert str(folder) in capsys.readouterr().err
     for chunk in (work_dir("tiny", "random") / "chunks").glob("*.json"):
         chunk.unlink()
     assert main(["report", "--examples"]) == 2
